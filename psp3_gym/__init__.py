@@ -1,0 +1,20 @@
+"""PSP3: a Gymnasium benchmark for controlling a 3-PSP parallel robot under model uncertainty.
+
+Importing this package registers ``PSP3-v0``.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from psp3_gym.env import PSP3Env
+from psp3_gym.params import RobotParams
+from psp3_gym.references import HarmonicReference, JointTrajectory, ellipse, figure_eight, make_reference, random_smooth
+from psp3_gym.robot import PSP3Robot
+from psp3_gym.simulation import OBS_SIZE
+from psp3_gym.vector_env import PSP3VectorEnv
+
+if "PSP3-v0" not in registry:
+    register(id="PSP3-v0", entry_point="psp3_gym.env:PSP3Env",
+             vector_entry_point="psp3_gym.vector_env:PSP3VectorEnv")
+
+__all__ = ["PSP3Env", "PSP3VectorEnv", "PSP3Robot", "RobotParams", "HarmonicReference", "JointTrajectory",
+           "ellipse", "figure_eight", "random_smooth", "make_reference", "OBS_SIZE"]

@@ -1,0 +1,135 @@
+"""Tool-tip references and their exact joint-space trajectories.
+
+Every reference is a sum of sinusoids around a centre, ``p(t) = c + sum_k a_k sin(w_k t + phi_k)``
+(per axis), so position, velocity and acceleration are exact. Joint references come from
+the inverse kinematics and the tip Jacobian (no finite differences):
+``dq = J_tip^-1 pd``, ``ddq = J_tip^-1 (pdd - Jd_tip dq)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from psp3_gym.robot import PSP3Robot
+
+HOME_Q = (0.30, 0.30, 0.30)
+"""Joint positions of the home pose (level star), m."""
+
+
+class JointTrajectory(NamedTuple):
+    """A reference sampled every control period: times (T+1,), tip (T+1, 3) and joints."""
+
+    t: np.ndarray
+    tip: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+
+
+@dataclass(frozen=True)
+class HarmonicReference:
+    """Tool-tip path ``p(t) = centre + sum_k amplitudes[k] * sin(frequencies[k] t + phases[k])``.
+
+    Attributes:
+        name: short label used in results.
+        centre: (3,) tip position offset, m.
+        amplitudes: (K, 3) amplitude of each harmonic per axis, m.
+        frequencies: (K,) angular frequencies, rad/s.
+        phases: (K, 3) phases, rad.
+        duration: length of the reference, s.
+    """
+
+    name: str
+    centre: np.ndarray
+    amplitudes: np.ndarray
+    frequencies: np.ndarray
+    phases: np.ndarray
+    duration: float
+
+    def tip(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Tip position (m), velocity (m/s) and acceleration (m/s^2) at times ``t`` (s), each (..., 3)."""
+        t = np.asarray(t, dtype=np.float64)[..., None, None]
+        w = self.frequencies[:, None]
+        arg = w * t + self.phases
+        p = self.centre + np.sum(self.amplitudes * np.sin(arg), axis=-2)
+        pd = np.sum(self.amplitudes * w * np.cos(arg), axis=-2)
+        pdd = -np.sum(self.amplitudes * w**2 * np.sin(arg), axis=-2)
+        return p, pd, pdd
+
+    def joint_trajectory(self, robot: PSP3Robot, dt: float) -> JointTrajectory:
+        """Sample the reference every ``dt`` seconds and map it to the joints."""
+        steps = int(round(self.duration / dt))
+        if steps < 1 or abs(steps * dt - self.duration) > 1e-9 * max(1.0, self.duration):
+            raise ValueError(f"dt must divide the reference duration {self.duration} s, got dt={dt}")
+        t = np.arange(steps + 1) * dt
+        p, pd, pdd = self.tip(t)
+        q = robot.inverse_kinematics(p)
+        Jt = robot.tip_jacobian(q)
+        dq = np.linalg.solve(Jt, pd[:, :, None])[:, :, 0]
+        Jdt = robot.tip_jacobian_rate(q, dq)
+        ddq = np.linalg.solve(Jt, (pdd - np.einsum("nij,nj->ni", Jdt, dq))[:, :, None])[:, :, 0]
+        return JointTrajectory(t, p, q, dq, ddq)
+
+
+def _home_tip(robot: PSP3Robot) -> np.ndarray:
+    return robot.tool_tip(np.asarray(HOME_Q))
+
+
+def ellipse(robot: PSP3Robot | None = None, *, radii=(0.012, 0.012, 0.030), period: float = 4.0,
+            laps: int = 1) -> HarmonicReference:
+    """The paper's spatial ellipse (DESIGN section 2): ``p_home + (rx cos wt, ry sin wt, rz sin wt)``."""
+    robot = robot or PSP3Robot()
+    rx, ry, rz = radii
+    return HarmonicReference(
+        name="ellipse", centre=_home_tip(robot), amplitudes=np.array([[rx, ry, rz]], dtype=np.float64),
+        frequencies=np.array([2 * np.pi / period]), phases=np.array([[np.pi / 2, 0.0, 0.0]]),
+        duration=float(period * laps))
+
+
+def figure_eight(robot: PSP3Robot | None = None, *, size=(0.015, 0.010, 0.010), period: float = 4.0,
+                 laps: int = 1) -> HarmonicReference:
+    """A figure eight: ``x = sx sin wt``, ``y = sy sin 2wt``, ``z = sz sin 2wt`` around home, m."""
+    robot = robot or PSP3Robot()
+    sx, sy, sz = size
+    w = 2 * np.pi / period
+    return HarmonicReference(
+        name="figure-eight", centre=_home_tip(robot),
+        amplitudes=np.array([[sx, 0.0, 0.0], [0.0, sy, sz]]), frequencies=np.array([w, 2 * w]),
+        phases=np.zeros((2, 3)), duration=float(period * laps))
+
+
+def random_smooth(robot: PSP3Robot | None = None, *, seed: int = 0, amplitude: float = 0.015,
+                  harmonics: int = 3, base_period: float = 4.0, duration: float = 4.0) -> HarmonicReference:
+    """A seeded random smooth path: ``harmonics`` sinusoids with periods ``base_period / k``,
+    random phases and amplitudes decaying as ``1/k``, scaled so each axis stays within
+    ``amplitude`` (m) of home."""
+    robot = robot or PSP3Robot()
+    rng = np.random.default_rng(seed)
+    k = np.arange(1, harmonics + 1)
+    amplitudes = rng.uniform(0.5, 1.0, size=(harmonics, 3)) / k[:, None]
+    amplitudes *= amplitude / amplitudes.sum(axis=0)
+    phases = rng.uniform(0, 2 * np.pi, size=(harmonics, 3))
+    centre = _home_tip(robot) - np.sum(amplitudes * np.sin(phases), axis=0)  # start at home
+    return HarmonicReference(
+        name=f"random-{seed}", centre=centre, amplitudes=amplitudes,
+        frequencies=2 * np.pi * k / base_period, phases=phases, duration=float(duration))
+
+
+REFERENCES = {"ellipse": ellipse, "figure-eight": figure_eight, "random": random_smooth}
+"""Reference factories by name; each takes the robot and keyword options."""
+
+
+def make_reference(reference: str | HarmonicReference, robot: PSP3Robot | None = None) -> HarmonicReference:
+    """A reference by name (``"ellipse"``, ``"figure-eight"``, ``"random"``/``"random-SEED"``) or as given."""
+    if isinstance(reference, HarmonicReference):
+        return reference
+    if isinstance(reference, str):
+        if reference in REFERENCES:
+            return REFERENCES[reference](robot)
+        if reference.startswith("random-") and reference[7:].isdigit():
+            return random_smooth(robot, seed=int(reference[7:]))
+    raise ValueError(
+        f"reference must be a HarmonicReference or one of {sorted(REFERENCES)} or 'random-SEED', got {reference!r}")
