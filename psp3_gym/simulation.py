@@ -96,9 +96,8 @@ class BatchSimulation:
         ``active`` selects the episodes that move (all by default). Returns
         ``(reward, terminated, truncated, force_term, tip_term, tau)`` for every episode.
         """
-        tau = np.clip(np.asarray(action, dtype=np.float64).reshape(self.num_envs, 3),
-                      -self.force_limit, self.force_limit)
-        tau = np.where(np.isfinite(tau), tau, 0.0)
+        tau = np.asarray(action, dtype=np.float64).reshape(self.num_envs, 3)
+        tau = np.clip(np.where(np.isfinite(tau), tau, 0.0), -self.force_limit, self.force_limit)
         res = self.robot.step(self.q, self.dq, tau, self.dt, self.substeps, (self.M, self.C, self.G))
         stepping = np.ones(self.num_envs, dtype=bool) if active is None else np.asarray(active, dtype=bool)
         if res.ok.all() and stepping.all():

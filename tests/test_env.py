@@ -1,0 +1,210 @@
+"""PSP3-v0: spaces, checkers, determinism, noise, termination, rendering and the vector env."""
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import psp3_gym
+from psp3_gym.env import PSP3Env
+from psp3_gym.references import ellipse
+
+SHORT = dataclasses.replace(ellipse(), duration=0.05)  # 50 steps
+
+
+def exact_ctc(robot, obs, kp=100.0, kd=10.0):
+    """A computed-torque law with the exact model (the test's own, not the zoo's)."""
+    q, dq, q_ref, dq_ref, ddq_ref = np.split(obs, 5)
+    M, C, G = robot.dynamics(q, dq)
+    return M @ (ddq_ref + kd * (dq_ref - dq) + kp * (q_ref - q)) + C @ dq + G
+
+
+def rollout(env, seed, actions):
+    obs, info = env.reset(seed=seed)
+    out = [(obs, info["model"]["M"])]
+    for a in actions:
+        obs, reward, terminated, truncated, info = env.step(a)
+        out.append((obs, info["model"]["M"], reward))
+    return out
+
+
+def test_make_registers_and_exposes_the_robot():
+    env = gym.make("PSP3-v0")
+    assert isinstance(env.unwrapped, PSP3Env)
+    assert isinstance(env.unwrapped.robot, psp3_gym.PSP3Robot)
+    assert env.observation_space.shape == (15,)
+    assert env.action_space.shape == (3,) and env.action_space.high[0] == 500.0
+
+
+def test_gymnasium_env_checker():
+    check_env(PSP3Env(noise_level=0.1, reference=SHORT).unwrapped, skip_render_check=True)
+
+
+def test_stable_baselines3_env_checker():
+    sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    sb3_env_checker.check_env(PSP3Env(noise_level=0.1, reference=SHORT), warn=False)
+
+
+def test_observation_layout_and_start_on_reference():
+    env = PSP3Env(reference=SHORT)
+    obs, info = env.reset(seed=0)
+    traj = env.sim.trajectory
+    np.testing.assert_array_equal(obs[0:3], traj.q[0])
+    np.testing.assert_array_equal(obs[3:6], traj.dq[0])
+    np.testing.assert_array_equal(obs[6:9], traj.q[0])
+    obs, *_ = env.step(np.zeros(3))
+    np.testing.assert_array_equal(obs[6:9], traj.q[1])
+    np.testing.assert_array_equal(obs[9:12], traj.dq[1])
+    np.testing.assert_array_equal(obs[12:15], traj.ddq[1])
+    assert info["tip_error"] < 1e-12  # the inverse-kinematics tolerance
+
+
+def test_exact_ctc_follows_the_default_ellipse():
+    env = gym.make("PSP3-v0")
+    robot = env.unwrapped.robot
+    obs, _ = env.reset(seed=0)
+    errors, done, steps = [], False, 0
+    while not done:
+        obs, _, terminated, truncated, info = env.step(exact_ctc(robot, obs))
+        errors.append(info["tip_error"])
+        done, steps = terminated or truncated, steps + 1
+    assert truncated and not terminated and steps == 4000
+    assert max(errors) < 0.05e-3
+
+
+def test_same_seed_same_episode_bit_for_bit():
+    env = PSP3Env(noise_level=0.3, initial_error=0.002, reference=SHORT)
+    actions = np.random.default_rng(0).uniform(-50, 150, size=(20, 3))
+    a, b = rollout(env, 11, actions), rollout(env, 11, actions)
+    for x, y in zip(a, b):
+        for u, v in zip(x, y):
+            np.testing.assert_array_equal(u, v)
+    c = rollout(env, 12, actions)
+    assert not np.array_equal(a[5][1], c[5][1])
+
+
+def test_noise_bounds_and_statistics():
+    alpha = 0.25
+    env = PSP3Env(noise_level=alpha, reference=SHORT)
+    env.reset(seed=3)
+    ratios = []
+    for _ in range(40):
+        M, C, G = env.sim.M[0], env.sim.C[0], env.sim.G[0]
+        model = env.sim.info(env.np_random)["model"]
+        exact = np.concatenate([M.ravel(), C.ravel(), G])
+        noisy = np.concatenate([model["M"][0].ravel(), model["C"][0].ravel(), model["G"][0]])
+        keep = np.abs(exact) > 1e-9
+        ratios.append((noisy[keep] / exact[keep] - 1) / alpha)
+        env.step(np.full(3, 87.0))
+    r = np.concatenate(ratios)
+    assert r.min() >= -1 and r.max() <= 1
+    assert abs(r.mean()) < 4 * np.sqrt(1 / 3 / r.size)  # U[-1, 1]: mean 0, variance 1/3
+    assert r.var() == pytest.approx(1 / 3, rel=0.15)
+
+
+def test_zero_noise_gives_the_exact_model():
+    env = PSP3Env(noise_level=0.0, reference=SHORT)
+    obs, info = env.reset(seed=0)
+    M, C, G = env.robot.dynamics(obs[0:3], obs[3:6])
+    np.testing.assert_array_equal(info["model"]["M"], M)
+    np.testing.assert_array_equal(info["model"]["C"], C)
+    np.testing.assert_array_equal(info["model"]["G"], G)
+
+
+def test_reward_terms_and_truncation():
+    env = PSP3Env(reference=SHORT, force_penalty=0.5)
+    env.reset(seed=0)
+    for step in range(50):
+        obs, reward, terminated, truncated, info = env.step(np.array([100.0, 0.0, -600.0]))
+        assert reward == pytest.approx(info["reward_tip"] + info["reward_force"])
+        assert info["reward_tip"] == pytest.approx(-info["tip_error"] / 1e-3)
+        assert info["reward_force"] == pytest.approx(-0.5 * (0.2**2 + 1.0))  # -600 N is clipped to -500 N
+        np.testing.assert_array_equal(info["tau"], [100.0, 0.0, -500.0])
+        if terminated:
+            break
+        assert truncated == (step == 49)
+
+
+def test_leaving_the_workspace_terminates_with_finite_observation():
+    env = PSP3Env(reference=dataclasses.replace(SHORT, duration=0.5))
+    env.reset(seed=0)
+    for _ in range(500):
+        obs, reward, terminated, truncated, info = env.step(np.array([500.0, -500.0, 500.0]))
+        assert np.isfinite(obs).all() and np.isfinite(reward)
+        if terminated:
+            break
+    assert terminated and not env.robot.in_workspace(obs[0:3])
+
+
+def test_non_finite_actions_do_not_crash():
+    env = PSP3Env(reference=SHORT)
+    env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(np.array([np.nan, np.inf, 87.0]))
+    assert np.isfinite(obs).all()
+    np.testing.assert_array_equal(info["tau"], [0.0, 0.0, 87.0])
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"noise_level": 1.5}, r"noise_level must be in \[0.0, 1.0\]"),
+    ({"noise_level": "high"}, "noise_level must be a number"),
+    ({"dt": 0.0}, r"dt must be in \(0.0, 0.1\]"),
+    ({"dt": 0.003}, "dt must divide the reference duration"),
+    ({"force_limit": -1}, "force_limit must be in"),
+    ({"substeps": 0}, r"substeps must be an integer in \[1, 1000\]"),
+    ({"initial_error": 0.5}, r"initial_error must be in \[0.0, 0.02\]"),
+    ({"reference": "circle"}, "reference must be"),
+    ({"render_mode": "ascii"}, "render_mode must be None or one of"),
+])
+def test_bad_arguments_are_named(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        PSP3Env(**kwargs)
+
+
+def test_rgb_array_rendering():
+    env = PSP3Env(reference=SHORT, render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(np.full(3, 87.0))
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 10  # something was drawn
+    env.close()
+
+
+def test_vector_env_matches_single_envs_and_autoresets():
+    n = 3
+    venv = gym.make_vec("PSP3-v0", num_envs=n, vectorization_mode="vector_entry_point", reference=SHORT)
+    assert isinstance(venv.unwrapped, psp3_gym.PSP3VectorEnv)
+    single = PSP3Env(reference=SHORT)
+    actions = np.random.default_rng(1).uniform(0, 150, size=(50, n, 3))
+    obs_v, _ = venv.reset(seed=0)
+    singles = []
+    for i in range(n):
+        obs, _ = single.reset(seed=0)
+        traj = [obs]
+        for a in actions[:, i]:
+            traj.append(single.step(a)[0])
+        singles.append(np.array(traj))
+    trajectories = [obs_v]
+    for k in range(50):
+        obs_v, reward, terminated, truncated, info = venv.step(actions[k])
+        trajectories.append(obs_v)
+        assert info["model"]["M"].shape == (n, 3, 3) and info["tip_error"].shape == (n,)
+    vec = np.array(trajectories)
+    for i in range(n):
+        np.testing.assert_allclose(vec[:, i], singles[i], rtol=0, atol=1e-15)
+    assert truncated.all()
+    obs_v, reward, terminated, truncated, _ = venv.step(actions[0])  # next-step autoreset
+    np.testing.assert_array_equal(obs_v, np.repeat(singles[0][:1], n, axis=0))
+    np.testing.assert_array_equal(reward, 0.0)
+    assert not truncated.any()
+
+
+def test_vector_env_noise_differs_between_copies():
+    venv = psp3_gym.PSP3VectorEnv(num_envs=4, noise_level=0.2, reference=SHORT)
+    _, info = venv.reset(seed=0)
+    M = info["model"]["M"]
+    assert not np.allclose(M[0], M[1])
+    with pytest.raises(ValueError, match="num_envs must be an integer >= 1"):
+        psp3_gym.PSP3VectorEnv(num_envs=0)

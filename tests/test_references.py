@@ -1,0 +1,75 @@
+"""References: the paper's ellipse, other smooth paths, and exact joint trajectories."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from psp3_gym.references import ellipse, figure_eight, make_reference, random_smooth
+
+
+def test_default_ellipse_is_the_design_path(robot):
+    ref = ellipse(robot)
+    home = robot.tool_tip(np.full(3, 0.30))
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    p, pd, pdd = ref.tip(t)
+    w = 2 * np.pi / 4
+    expected = home + np.stack([0.012 * np.cos(w * t), 0.012 * np.sin(w * t), 0.030 * np.sin(w * t)], axis=1)
+    np.testing.assert_allclose(p, expected, atol=1e-15)
+    assert ref.duration == 4.0
+
+
+@pytest.mark.parametrize("make", [ellipse, figure_eight, lambda r: random_smooth(r, seed=3)])
+def test_tip_derivatives_are_exact(robot, make):
+    ref = make(robot)
+    t = np.linspace(0, ref.duration, 17)
+    h = 1e-5
+    p, pd, pdd = ref.tip(t)
+    np.testing.assert_allclose(pd, (ref.tip(t + h)[0] - ref.tip(t - h)[0]) / (2 * h), atol=1e-9)
+    np.testing.assert_allclose(pdd, (ref.tip(t + h)[1] - ref.tip(t - h)[1]) / (2 * h), atol=1e-8)
+
+
+@pytest.mark.parametrize("make", [ellipse, figure_eight, lambda r: random_smooth(r, seed=7)])
+def test_joint_trajectory_is_consistent(robot, make):
+    ref = make(robot)
+    traj = ref.joint_trajectory(robot, 1e-3)
+    assert traj.q.shape == (int(ref.duration * 1000) + 1, 3)
+    np.testing.assert_allclose(robot.tool_tip(traj.q), traj.tip, atol=1e-12)
+    assert robot.in_workspace(traj.q).all()
+    # velocities and accelerations against central differences of the joint path; the
+    # truncation error of a central difference of f is at most dt^2/6 max|f'''|
+    dt = 1e-3
+
+    def central(x):
+        return (x[2:] - x[:-2]) / (2 * dt)
+
+    jerk = central(traj.ddq)
+    snap = central(jerk)
+    np.testing.assert_allclose(central(traj.q), traj.dq[1:-1], rtol=0, atol=2 * dt**2 / 6 * np.abs(jerk).max())
+    np.testing.assert_allclose(central(traj.dq), traj.ddq[1:-1], rtol=0, atol=2 * dt**2 / 6 * np.abs(snap).max())
+    # and exactly against the tip velocity and acceleration through the tip Jacobian
+    _, pd, pdd = ref.tip(traj.t)
+    Jt, Jdt = robot.tip_jacobian(traj.q), robot.tip_jacobian_rate(traj.q, traj.dq)
+    np.testing.assert_allclose(np.einsum("nij,nj->ni", Jt, traj.dq), pd, atol=1e-14)
+    np.testing.assert_allclose(np.einsum("nij,nj->ni", Jt, traj.ddq) + np.einsum("nij,nj->ni", Jdt, traj.dq), pdd,
+                               atol=1e-13)
+
+
+def test_random_reference_stays_near_home_and_depends_on_seed(robot):
+    home = robot.tool_tip(np.full(3, 0.30))
+    a, b = random_smooth(robot, seed=1), random_smooth(robot, seed=2)
+    p = a.tip(np.linspace(0, a.duration, 400))[0]
+    np.testing.assert_allclose(p[0], home, atol=1e-15)
+    assert np.abs(p - a.centre).max() <= 0.015 + 1e-15
+    assert not np.allclose(a.amplitudes, b.amplitudes)
+    assert make_reference("random-2", robot).name == "random-2"
+
+
+def test_reference_errors(robot):
+    with pytest.raises(ValueError, match="reference must be .*'ellipse'"):
+        make_reference("circle", robot)
+    with pytest.raises(ValueError, match="dt must divide the reference duration"):
+        dataclasses.replace(ellipse(robot), duration=0.0105).joint_trajectory(robot, 1e-3)
+    far = dataclasses.replace(ellipse(robot), amplitudes=np.array([[0.5, 0.0, 0.0]]))
+    with pytest.raises(ValueError, match="unreachable"):
+        far.joint_trajectory(robot, 1e-3)
