@@ -8,6 +8,8 @@ follows from interval arithmetic (Corollary 1) and only its midpoint is applied.
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +19,7 @@ from controllers.classic import CTCController, _check_gain, _matvec, servo_accel
 from controllers.fuzzy import IntervalFuzzySystem
 from controllers.rule_learning import RuleReport, fit_fuzzy_system
 from psp3_gym.noise import perturb_model
+from psp3_gym.references import make_reference
 
 FILE_FORMAT = "psp3-fuzzy-ctc-1"
 
@@ -102,9 +105,10 @@ class FuzzyCTC(Controller):
         """Learn the approximators from a noise-free CTC run on ``reference`` whose recorded
         matrices carry Eq. 17 noise of level ``training_noise`` (seeded by ``seed``)."""
         X, Y = record_training_data(reference, training_noise, seed, self.kp, self.kd, env_kwargs)
+        ref = make_reference(reference)
         return self.fit_data(X, Y, training_noise, settings={
-            "reference": reference if isinstance(reference, str) else reference.name,
-            "seed": int(seed), "env_kwargs": env_kwargs or {}})
+            "reference": ref.name, "reference_duration": ref.duration, "seed": int(seed),
+            "env_kwargs": env_kwargs or {}})
 
     def fit_data(self, X: np.ndarray, Y: np.ndarray, training_noise: float, settings: dict | None = None) -> RuleReport:
         """Learn the approximators from recorded inputs ``X`` (T, 4) and targets ``Y`` (T, 21)."""
@@ -155,10 +159,9 @@ class FuzzyCTC(Controller):
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {f"system_{k}": np.asarray(v) for k, v in self.system.to_dict().items()}
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as fh:
+        with tempfile.NamedTemporaryFile(dir=path.parent, prefix=path.name, suffix=".tmp", delete=False) as fh:
             np.savez(fh, format=np.array(FILE_FORMAT), config=np.array(json.dumps(self.config())), **arrays)
-        tmp.replace(path)
+        os.replace(fh.name, path)  # atomic: a reader never sees a half-written file
         return path
 
     @classmethod
