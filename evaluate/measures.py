@@ -1,0 +1,80 @@
+"""Performance measures of one episode (DESIGN.md section 4) and the paper's Eq. 18.
+
+Every measure is computed from the post-step samples of the episode (one per control
+step): the tool-tip error the env reports after the step, the joint error after the
+step, the forces applied during the step and the wall time the controller took.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+MEASURES: dict[str, str] = {
+    "sae": "m",
+    "joint_sae": "m",
+    "mean_tip_error_mm": "mm",
+    "max_tip_error_mm": "mm",
+    "rms_force": "N",
+    "step_time_median_ms": "ms",
+    "step_time_p99_ms": "ms",
+    "step_time_max_ms": "ms",
+    "torque_width_mean": "N",
+}
+"""Name and unit of every per-run measure (the keys :func:`summarize` returns)."""
+
+
+class Episode(NamedTuple):
+    """One closed-loop episode sampled after every control step (T steps).
+
+    tip, tip_ref (T, 3): tool tip and its reference, m. tip_error (T,): their distance
+    as the env reports it, m. q, q_ref (T, 3): joints and their reference, m. tau (T, 3):
+    applied forces, N. step_time (T,): controller wall time per step, s. torque_width
+    (T, 3) or None: width of an interval controller's torque interval, N. terminated:
+    whether the robot left the workspace before the end of the reference.
+    """
+
+    tip: np.ndarray
+    tip_ref: np.ndarray
+    tip_error: np.ndarray
+    q: np.ndarray
+    q_ref: np.ndarray
+    tau: np.ndarray
+    step_time: np.ndarray
+    torque_width: np.ndarray | None
+    terminated: bool
+
+
+def sae(errors: np.ndarray) -> float:
+    """Sum of absolute errors: ``sum_k |e_k|`` of error vectors (T, d) or distances (T,), in their unit."""
+    errors = np.asarray(errors, dtype=np.float64)
+    norms = np.abs(errors) if errors.ndim == 1 else np.linalg.norm(errors, axis=-1)
+    return float(np.sum(norms))
+
+
+def rms(values: np.ndarray) -> float:
+    """Root mean square over all elements, in their unit."""
+    return float(np.sqrt(np.mean(np.square(np.asarray(values, dtype=np.float64)))))
+
+
+def performance(sae_t1: float, sae_t2: float) -> float:
+    """Eq. 18, the performance of T2 vs T1: ``(SAE_T1 - SAE_T2) / SAE_T1 * 100`` (%)."""
+    return (sae_t1 - sae_t2) / sae_t1 * 100.0
+
+
+def summarize(episode: Episode) -> dict[str, float | None]:
+    """Every measure of :data:`MEASURES` for ``episode``; ``torque_width_mean`` is None
+    for controllers without a torque interval."""
+    step_ms = np.asarray(episode.step_time) * 1e3
+    return {
+        "sae": sae(episode.tip_error),
+        "joint_sae": sae(episode.q - episode.q_ref),
+        "mean_tip_error_mm": float(np.mean(episode.tip_error) * 1e3),
+        "max_tip_error_mm": float(np.max(episode.tip_error) * 1e3),
+        "rms_force": rms(episode.tau),
+        "step_time_median_ms": float(np.median(step_ms)),
+        "step_time_p99_ms": float(np.percentile(step_ms, 99)),
+        "step_time_max_ms": float(np.max(step_ms)),
+        "torque_width_mean": None if episode.torque_width is None else float(np.mean(episode.torque_width)),
+    }

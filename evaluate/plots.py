@@ -1,0 +1,102 @@
+"""PNG figures (matplotlib's Agg canvas through ``Figure.savefig``; pyplot is not used)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from evaluate import storage
+
+DPI = 110
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    """Write ``fig`` to ``path`` as PNG, atomically."""
+    return storage.write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=DPI))
+
+
+def _label(controller: str, method: str | None) -> str:
+    return controller + (f" ({method})" if method else "")
+
+
+def _band(intervals: Sequence[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Means and 95% interval ends of :func:`evaluate.stats.interval` results (the mean
+    where there is no interval)."""
+    mean = np.array([iv["mean"] for iv in intervals], dtype=float)
+    low = np.array([iv["mean"] if iv["ci_low"] is None else iv["ci_low"] for iv in intervals], dtype=float)
+    high = np.array([iv["mean"] if iv["ci_high"] is None else iv["ci_high"] for iv in intervals], dtype=float)
+    return mean, low, high
+
+
+def plot_paths(path: Path, traces: dict[str, tuple[np.ndarray, np.ndarray]], title: str) -> Path:
+    """Figs. 9-10: 3-D and top (x-y) views of the tip paths ``label -> (tip, tip_ref)``
+    (T, 3) m, drawn in mm, with the reference of the first path."""
+    fig = Figure(figsize=(12, 5.5), layout="constrained")
+    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    top = fig.add_subplot(1, 2, 2)
+    for i, (label, (tip, tip_ref)) in enumerate(traces.items()):
+        if i == 0:
+            ref = tip_ref * 1e3
+            ax3.plot(*ref.T, "k--", lw=1.5, label="reference")
+            top.plot(ref[:, 0], ref[:, 1], "k--", lw=1.5, label="reference")
+        p = tip * 1e3
+        ax3.plot(*p.T, lw=1, label=label)
+        top.plot(p[:, 0], p[:, 1], lw=1, label=label)
+    ax3.set(xlabel="x (mm)", ylabel="y (mm)", zlabel="z (mm)", title="3-D view")
+    top.set(xlabel="x (mm)", ylabel="y (mm)", title="top view", aspect="equal")
+    top.legend(fontsize=8, loc="best")
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_sweep(path: Path, aggregates: Sequence[dict], performance: Sequence[dict]) -> Path:
+    """Fig. 12: (a) SAE (m, log scale) against alpha per controller with 95% intervals,
+    (b) Eq. 18 (%) against alpha per rule-learning method with 95% intervals."""
+    fig = Figure(figsize=(12, 4.8), layout="constrained")
+    ax_sae, ax_perf = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    curves: dict[tuple, list[dict]] = {}
+    for entry in aggregates:
+        if entry["measures"]["sae"]["mean"] is not None:
+            curves.setdefault((entry["controller"], entry["method"]), []).append(entry)
+    for (controller, method), entries in curves.items():
+        entries = sorted(entries, key=lambda e: e["noise"])
+        alpha = np.array([e["noise"] for e in entries]) * 100
+        mean, low, high = _band([e["measures"]["sae"] for e in entries])
+        ax_sae.errorbar(alpha, mean, yerr=[mean - low, high - mean], marker="o", ms=3, capsize=2,
+                        ls="--" if method == "mean" else "-", label=_label(controller, method))
+    ax_sae.set(yscale="log", xlabel="alpha (%)", ylabel="SAE of the tool tip (m)", title="(a) SAE, mean and 95% CI")
+    ax_sae.legend(fontsize=8)
+    by_method: dict[str, list[dict]] = {}
+    for entry in performance:
+        by_method.setdefault(entry["method"], []).append(entry)
+    for method, entries in by_method.items():
+        entries = sorted(entries, key=lambda e: e["noise"])
+        alpha = np.array([e["noise"] for e in entries]) * 100
+        mean, low, high = _band(entries)
+        ax_perf.plot(alpha, mean, marker="o", ms=3, label=f"{method} rules")
+        ax_perf.fill_between(alpha, low, high, alpha=0.2)
+    ax_perf.axhline(0.0, color="k", lw=0.8)
+    ax_perf.set(xlabel="alpha (%)", ylabel="Eq. 18: (SAE_T1 - SAE_T2) / SAE_T1 (%)",
+                title="(b) performance of IT2 vs T1, mean and 95% CI")
+    ax_perf.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def plot_surfaces(path: Path, surfaces: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]],
+                  title: str) -> Path:
+    """Fig. 11: surfaces ``(controller, element) -> (x, y, z)`` over ``x = q1-q2``,
+    ``y = q1-q3`` (m, drawn in mm); one row per element, one column per controller."""
+    controllers = list(dict.fromkeys(c for c, _ in surfaces))
+    elements = list(dict.fromkeys(e for _, e in surfaces))
+    fig = Figure(figsize=(5.2 * max(len(controllers), 1), 4.4 * max(len(elements), 1)), layout="constrained")
+    for (controller, element), (x, y, z) in surfaces.items():
+        ax = fig.add_subplot(len(elements), len(controllers),
+                             elements.index(element) * len(controllers) + controllers.index(controller) + 1,
+                             projection="3d")
+        ax.plot_surface(x * 1e3, y * 1e3, z, cmap="viridis", linewidth=0, antialiased=False)
+        ax.set(xlabel="q1-q2 (mm)", ylabel="q1-q3 (mm)", zlabel=element, title=f"{element}, {controller}")
+    fig.suptitle(title)
+    return _save(fig, path)

@@ -1,0 +1,179 @@
+"""``report.md``: our Table 2, Table 3 and Fig. 12 numbers beside the paper's."""
+
+from __future__ import annotations
+
+PAPER_TABLE2 = {("ctc", 0.0): 0.5354, ("t1-fctc", 0.0): 0.9540, ("t1-fctc", 0.25): 2.0294,
+                ("it2-fctc", 0.0): 0.6256, ("it2-fctc", 0.25): 1.7603, ("pd", 0.0): 14.3090}
+"""Paper Table 2: SAE of the tool tip (m) by (controller, alpha); the paper ran each once."""
+PAPER_TABLE3 = {"pd": "< 0.1 ms", "ctc": "255 ms", "t1-fctc": "0.15 ms", "it2-fctc": "1.5 ms"}
+"""Paper Table 3: execution time of one control step (C++, 3.0 GHz Pentium 4)."""
+PAPER_FIG12 = ("IT2 better than T1 for alpha > 10 %; the biggest Eq. 18 gain (alpha > 0) at alpha = 30 %; "
+               "at low noise the two are competitive.")
+"""The paper's reading of its Fig. 12."""
+
+_OTHER_MEASURES = (("joint_sae", "joint SAE (m)"), ("mean_tip_error_mm", "mean tip error (mm)"),
+                   ("max_tip_error_mm", "max tip error (mm)"), ("rms_force", "RMS force (N)"))
+
+
+def fmt(iv: dict, digits: int = 4) -> str:
+    """``mean ± half-width of the 95% interval`` (just the mean for one value, "–" for none)."""
+    if iv["mean"] is None:
+        return "–"
+    if iv["ci_low"] is None:
+        return f"{iv['mean']:.{digits}g}"
+    return f"{iv['mean']:.{digits}g} ± {(iv['ci_high'] - iv['ci_low']) / 2:.2g}"
+
+
+def _label(entry: dict) -> str:
+    return entry["controller"] + (f" ({entry['method']})" if entry["method"] else "")
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + ["| " + " | ".join(r) + " |" for r in rows]
+
+
+def _by_setting(aggregates: list[dict]) -> tuple[dict, list[float]]:
+    """``{(label, noise): entry}`` and the sorted noise levels."""
+    cells = {(_label(e), e["noise"]): e for e in aggregates}
+    return cells, sorted({e["noise"] for e in aggregates})
+
+
+def _table2(exp: dict) -> list[str]:
+    cells, noises = _by_setting(exp["aggregates"])
+    controller_of = {_label(e): e["controller"] for e in exp["aggregates"]}
+    labels = list(controller_of)
+    header = ["controller"] + [h for a in noises for h in (f"SAE α={a:g} ours (m)", "paper")]
+    rows = []
+    settings = exp["settings"]
+    paper_task = settings["reference"] == "ellipse" and settings["duration"] is None
+    for label in labels:
+        row = [label]
+        for a in noises:
+            entry = cells.get((label, a))
+            paper = PAPER_TABLE2.get((controller_of[label], a)) if paper_task else None
+            row += [fmt(entry["measures"]["sae"]) if entry else "–", "–" if paper is None else f"{paper:.4f}"]
+        rows.append(row)
+    lines = ["## Table 2: SAE of the tool tip", "",
+             "Mean ± half-width of the 95% Student-t interval over the seeds; the paper ran each setting once."
+             + ("" if paper_task else " The paper's values are for the full ellipse only: not shown."), ""]
+    lines += _table(header, rows) + ["", "Other measures (mean ± 95% CI half-width):", ""]
+    header = ["controller", "α"] + [name for _, name in _OTHER_MEASURES]
+    rows = [[label, f"{a:g}"] + [fmt(cells[label, a]["measures"][m]) for m, _ in _OTHER_MEASURES]
+            for label in labels for a in noises if (label, a) in cells]
+    lines += _table(header, rows)
+    lines += [""] + _performance(exp["performance"], "Eq. 18 (IT2 vs T1, %) per seed pair")
+    return lines
+
+
+def _performance(performance: list[dict], title: str) -> list[str]:
+    if not performance:
+        return []
+    rows = [[p["method"], f"{p['noise']:g}", fmt(p, 3), ", ".join(f"{v:.3g}" for v in p["values"])]
+            for p in performance]
+    return [f"{title}:", ""] + _table(["method", "α", "Eq. 18 (%)", "per seed"], rows) + [""]
+
+
+def _timing(exp: dict) -> list[str]:
+    budget = exp["budget_ms"]
+    rows = []
+    for e in exp["aggregates"]:
+        m = e["measures"]
+        p99 = m["step_time_p99_ms"]["mean"]
+        rows.append([_label(e), f"{e['noise']:g}", fmt(m["step_time_median_ms"], 3), fmt(m["step_time_p99_ms"], 3),
+                     fmt(m["step_time_max_ms"], 3),
+                     "–" if p99 is None else ("yes" if p99 <= budget else "no"),
+                     PAPER_TABLE3.get(e["controller"], "–")])
+    return (["## Table 3: compute time of one control step", "",
+             f"Wall time of one control step (ms), measured alone in one process, mean ± 95% CI over seeds "
+             f"of each episode's median, 99th percentile and maximum; budget {budget:g} ms. For the CTC it "
+             "includes evaluating M, C, G and their Eq. 17 perturbation.", ""]
+            + _table(["controller", "α", "median", "p99", "max", f"p99 ≤ {budget:g} ms", "paper"], rows) + [""])
+
+
+def _sweep(exp: dict) -> list[str]:
+    cells, noises = _by_setting(exp["aggregates"])
+    perf = {(p["method"], p["noise"]): p for p in exp["performance"]}
+    settings = list(dict.fromkeys((e["controller"], e["method"]) for e in exp["aggregates"]))
+    methods = list(dict.fromkeys(m for _, m in settings if m))
+    columns = [(f"SAE {c} (m)", lambda a, c=c: cells.get((c, a))) for c, m in settings if m is None]
+    for m in methods:  # per method: its fuzzy controllers, then their Eq. 18
+        columns += [(f"SAE {c} ({m}) (m)", lambda a, c=c, m=m: cells.get((f"{c} ({m})", a)))
+                    for c, mm in settings if mm == m]
+        columns.append((f"Eq. 18 {m} (%)", lambda a, m=m: perf.get((m, a))))
+    rows = [[f"{a:g}"] + [_cell(get(a)) for _, get in columns] for a in noises]
+    lines = ["## Fig. 12: SAE and Eq. 18 against the noise level", "", "![sweep](sweep.png)", ""]
+    lines += _table(["α"] + [h for h, _ in columns], rows) + ["", f"Paper: {PAPER_FIG12}", ""]
+    for m in methods:
+        entries = [perf[m, a] for a in noises if (m, a) in perf]
+        better = [f"{e['noise']:g}" for e in entries if e["ci_low"] is not None and e["ci_low"] > 0]
+        worse = [f"{e['noise']:g}" for e in entries if e["ci_high"] is not None and e["ci_high"] < 0]
+        positive = [e for e in entries if e["noise"] > 0 and e["mean"] is not None]
+        best = max(positive, key=lambda e: e["mean"]) if positive else None
+        lines.append(f"- {m} rules: IT2 better than T1 (95% CI of Eq. 18 above 0) at α = "
+                     f"{', '.join(better) or 'none'}; worse (CI below 0) at α = {', '.join(worse) or 'none'}; "
+                     "biggest mean gain for α > 0: "
+                     + ("–" if best is None else f"{best['mean']:.3g} % at α = {best['noise']:g}") + ".")
+    return lines + [""]
+
+
+def _cell(entry: dict | None) -> str:
+    """An aggregate's SAE or an Eq. 18 entry, formatted; "–" if absent."""
+    if entry is None:
+        return "–"
+    return fmt(entry["measures"]["sae"]) if "measures" in entry else fmt(entry, 3)
+
+
+def _figures(title: str, exp: dict) -> list[str]:
+    return [f"## {title}", ""] + [f"![{name}]({name})" for name in exp["figures"]] + [""]
+
+
+def _surfaces(exp: dict) -> list[str]:
+    rows = [[s["method"], s["controller"], s["element"], f"{s['min']:.4g} .. {s['max']:.4g}", f"{s['roughness']:.3g}",
+             f"{s['mean_width']:.3g}"] for s in exp["surfaces"] if s["error"] is None]
+    errors = [f"- {s['controller']} ({s['method']}): {s['error']}" for s in exp["surfaces"] if s["error"]]
+    return (_figures(f"Fig. 11: control surfaces at α = {exp['noise']:g} (seed {exp['seed']})", exp)
+            + ["Midpoint surfaces on a "
+               f"{exp['points']}×{exp['points']} grid of the training domain, zero velocities; roughness = RMS of "
+               "the second differences along the grid axes (element units, lower is smoother); width = mean "
+               "width of the IT2 interval.", ""]
+            + _table(["method", "controller", "element", "range", "roughness", "width"], rows) + [""] + errors)
+
+
+def _failures(runs: list[dict]) -> list[str]:
+    failed = [r for r in runs if r["status"] != "ok"]
+    terminated = [r["key"] for r in runs if r["status"] == "ok" and r["terminated"]]
+    lines = []
+    if failed:
+        lines += ["## Failed runs", ""] + [f"- `{r['key']}`: {r['error'].strip().splitlines()[-1]}" for r in failed]
+        lines.append("")
+    if terminated:
+        lines += ["## Runs that left the workspace (measures cover the steps before)", "",
+                  ", ".join(f"`{k}`" for k in terminated), ""]
+    return lines
+
+
+def render(results: dict) -> str:
+    """The Markdown report of ``results`` (the ``results.json`` object)."""
+    exps = results["experiments"]
+    v = results["versions"]
+    lines = [f"# psp3-eval {results['command']}", "",
+             f"Created {results['created']}; psp3 {v['psp3']}, Python {v['python']}, numpy {v['numpy']}, "
+             f"{v['platform']}, {v['cpus']} CPUs. Settings per experiment are in `results.json`.", ""]
+    for name, exp in exps.items():
+        s = exp["settings"]
+        lines.append(f"- {name}: controllers {', '.join(s['controllers'])}; methods {', '.join(s['methods'])}; "
+                     f"α {', '.join(f'{a:g}' for a in s['noise'])}; seeds {', '.join(map(str, s['seeds']))}; "
+                     f"reference {s['reference']}" + (f" shortened to {s['duration']:g} s" if s["duration"] else ""))
+    lines.append("")
+    if "table2" in exps:
+        lines += _table2(exps["table2"])
+    if "timing" in exps:
+        lines += _timing(exps["timing"])
+    if "sweep" in exps:
+        lines += _sweep(exps["sweep"])
+    if "paths" in exps:
+        lines += _figures("Figs. 9-10: followed paths", exps["paths"])
+    if "surfaces" in exps:
+        lines += _surfaces(exps["surfaces"])
+    lines += _failures(results["runs"])
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,376 @@
+"""The evaluate package: measures, Eq. 18, aggregation, runs, resume, the CLI and its files."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import subprocess
+import sys
+import time
+
+import joblib
+import numpy as np
+import pytest
+from joblib._parallel_backends import ThreadingBackend
+from scipy import stats as sps
+
+from controllers.fuzzy_ctc import record_training_data
+from evaluate import experiments, runner, storage
+from evaluate import report as report_module
+from evaluate.cli import main
+from evaluate.experiments import Job, Settings, control_surface, execute_jobs
+from evaluate.measures import Episode, performance, rms, sae, summarize
+from evaluate.runner import RunSpec, execute, fuzzy_controller
+from evaluate.stats import aggregate, interval, performance_by_seed
+from psp3_gym.env import PSP3Env
+from psp3_gym.references import ellipse
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+# ---------------------------------------------------------------------------- measures
+
+def test_sae_of_vectors_and_distances():
+    assert sae(np.array([[3.0, 4.0, 0.0], [0.0, 0.0, -1.0]])) == pytest.approx(6.0)
+    assert sae(np.array([0.1, -0.2, 0.3])) == pytest.approx(0.6)
+    assert rms(np.array([[3.0, -4.0]])) == pytest.approx(np.sqrt(12.5))
+
+
+def test_eq18_on_the_papers_table2():
+    assert performance(2.0, 1.5) == pytest.approx(25.0)
+    assert performance(1.0, 1.2) == pytest.approx(-20.0)
+    assert performance(0.9540, 0.6256) == pytest.approx(34.4235, abs=1e-4)
+    assert performance(2.0294, 1.7603) == pytest.approx(13.2601, abs=1e-4)
+
+
+def test_summarize_hand_episode():
+    episode = Episode(
+        tip=np.zeros((2, 3)), tip_ref=np.zeros((2, 3)), tip_error=np.array([0.001, 0.003]),
+        q=np.array([[0.3, 0.3, 0.3], [0.3, 0.3, 0.3]]), q_ref=np.array([[0.3, 0.303, 0.304], [0.3, 0.3, 0.301]]),
+        tau=np.array([[1.0, -1.0, 1.0], [3.0, -3.0, 3.0]]), step_time=np.array([1e-3, 3e-3]),
+        torque_width=np.array([[0.0, 2.0, 4.0], [6.0, 8.0, 10.0]]), terminated=False)
+    m = summarize(episode)
+    assert m["sae"] == pytest.approx(0.004)
+    assert m["joint_sae"] == pytest.approx(0.005 + 0.001)
+    assert m["mean_tip_error_mm"] == pytest.approx(2.0)
+    assert m["max_tip_error_mm"] == pytest.approx(3.0)
+    assert m["rms_force"] == pytest.approx(np.sqrt(5.0))
+    assert m["step_time_median_ms"] == pytest.approx(2.0)
+    assert m["step_time_p99_ms"] == pytest.approx(1.0 + 0.99 * 2.0)
+    assert m["step_time_max_ms"] == pytest.approx(3.0)
+    assert m["torque_width_mean"] == pytest.approx(5.0)
+    assert summarize(episode._replace(torque_width=None))["torque_width_mean"] is None
+
+
+# ---------------------------------------------------------------------------- statistics
+
+def test_interval_matches_scipy():
+    x = np.array([1.0, 2.0, 4.0, 7.0, 3.5])
+    low, high = sps.t.interval(0.95, len(x) - 1, loc=x.mean(), scale=sps.sem(x))
+    iv = interval(x)
+    assert iv["n"] == 5 and iv["mean"] == pytest.approx(3.5) and iv["std"] == pytest.approx(np.std(x, ddof=1))
+    assert (iv["ci_low"], iv["ci_high"]) == pytest.approx((low, high))
+    low, high = sps.t.interval(0.9, len(x) - 1, loc=x.mean(), scale=sps.sem(x))
+    assert (interval(x, 0.9)["ci_low"], interval(x, 0.9)["ci_high"]) == pytest.approx((low, high))
+    assert interval([2.0]) == {"n": 1, "mean": 2.0, "std": None, "ci_low": None, "ci_high": None}
+    assert interval([])["mean"] is None
+
+
+def _record(controller, method, noise, seed, sae_value, status="ok"):
+    spec = RunSpec(controller, method, noise, seed)
+    return {**dataclasses.asdict(spec), "key": spec.key, "status": status, "terminated": False,
+            "sae": sae_value, "joint_sae": None, "mean_tip_error_mm": None, "max_tip_error_mm": None,
+            "rms_force": None, "step_time_median_ms": None, "step_time_p99_ms": None, "step_time_max_ms": None,
+            "torque_width_mean": None}
+
+
+def test_aggregate_groups_settings_and_skips_failures():
+    records = [_record("ctc", None, 0.25, 0, 1.0), _record("ctc", None, 0.25, 1, 3.0),
+               _record("ctc", None, 0.25, 2, None, status="error"), _record("ctc", None, 0.0, 0, 0.5)]
+    first, second = aggregate(records)
+    assert (first["controller"], first["noise"], first["n_runs"], first["n_ok"]) == ("ctc", 0.25, 3, 2)
+    assert first["failed"] == ["ctc-ellipse-a0.25-s2"]
+    sae_iv = first["measures"]["sae"]
+    assert sae_iv["mean"] == pytest.approx(2.0)
+    assert sae_iv["ci_high"] == pytest.approx(2.0 + sps.t.ppf(0.975, 1) * np.sqrt(2.0) / np.sqrt(2))
+    assert first["measures"]["rms_force"]["n"] == 0
+    assert (second["noise"], second["measures"]["sae"]["mean"]) == (0.0, 0.5)
+
+
+def test_performance_pairs_seeds_then_aggregates():
+    records = [_record("t1-fctc", "max", 0.25, 0, 2.0), _record("it2-fctc", "max", 0.25, 0, 1.5),
+               _record("t1-fctc", "max", 0.25, 1, 4.0), _record("it2-fctc", "max", 0.25, 1, 2.0),
+               _record("t1-fctc", "max", 0.25, 2, 4.0),  # no IT2 partner: not paired
+               _record("t1-fctc", "mean", 0.25, 0, 1.0), _record("it2-fctc", "mean", 0.25, 0, 1.1)]
+    by_method = {p["method"]: p for p in performance_by_seed(records)}
+    assert by_method["max"]["seeds"] == [0, 1] and by_method["max"]["values"] == pytest.approx([25.0, 50.0])
+    assert by_method["max"]["mean"] == pytest.approx(37.5)
+    low, high = sps.t.interval(0.95, 1, loc=37.5, scale=sps.sem([25.0, 50.0]))
+    assert (by_method["max"]["ci_low"], by_method["max"]["ci_high"]) == pytest.approx((low, high))
+    assert by_method["mean"]["values"] == pytest.approx([-10.0])
+
+
+# ---------------------------------------------------------------------------- files
+
+def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
+    path = tmp_path / "run.json"
+    storage.write_json(path, {"sae": float("nan"), "n": np.int64(3), "v": np.array([1.5, np.inf])})
+    assert json.loads(path.read_text()) == {"sae": None, "n": 3, "v": [1.5, None]}
+
+    def fail_midway(fh):
+        fh.write(b'{"partial": ')
+        raise OSError("disk full")
+
+    with pytest.raises(OSError):
+        storage.write_atomic(path, fail_midway)
+    assert json.loads(path.read_text())["n"] == 3 and [p.name for p in tmp_path.iterdir()] == ["run.json"]
+
+
+# ---------------------------------------------------------------------------- one run
+
+SHORT = 0.05  # s: 50 control steps
+
+
+def test_run_sae_is_the_sum_of_the_envs_post_step_tip_errors(tmp_path):
+    spec = RunSpec("ctc", None, 0.25, 3, duration=SHORT)
+    record = execute(spec, tmp_path)
+    assert record["status"] == "ok" and record["steps"] == 50 and record["terminated"] is False
+    env = PSP3Env(noise_level=0.25, reference=dataclasses.replace(ellipse(), duration=SHORT))
+    obs, info = env.reset(seed=3)
+    errors, done = [], False
+    kp, kd = 100.0, 10.0
+    while not done:
+        M, C, G = info["model"]["M"], info["model"]["C"], info["model"]["G"]
+        q, dq, q_ref, dq_ref, ddq_ref = obs[0:3], obs[3:6], obs[6:9], obs[9:12], obs[12:15]
+        tau = M @ (ddq_ref + kd * (dq_ref - dq) + kp * (q_ref - q)) + C @ dq + G
+        obs, _, terminated, truncated, info = env.step(tau)
+        errors.append(info["tip_error"])
+        done = terminated or truncated
+    assert record["sae"] == pytest.approx(sum(errors), rel=1e-12)
+    assert record["max_tip_error_mm"] == pytest.approx(max(errors) * 1e3, rel=1e-12)
+    assert 0 < record["step_time_median_ms"] <= record["step_time_p99_ms"] <= record["step_time_max_ms"]
+
+
+def test_ctc_step_time_includes_evaluating_the_model(tmp_path, monkeypatch):
+    """A robot whose dynamics takes 2 ms makes the CTC's (not the PD's) steps that slow."""
+    exact = PSP3Env.__init__
+
+    def slow_robot(self, *args, **kwargs):
+        exact(self, *args, **kwargs)
+        dynamics = self.robot.dynamics
+
+        def slow(q, dq):
+            time.sleep(2e-3)
+            return dynamics(q, dq)
+        self.robot.dynamics = slow
+
+    monkeypatch.setattr(PSP3Env, "__init__", slow_robot)
+    ctc = execute(RunSpec("ctc", None, 0.25, 0, duration=0.02), tmp_path)
+    pd = execute(RunSpec("pd", None, 0.25, 0, duration=0.02), tmp_path)
+    assert ctc["status"] == pd["status"] == "ok"
+    assert ctc["step_time_median_ms"] >= 2.0 > pd["step_time_median_ms"]
+
+
+def test_fuzzy_controller_is_trained_once_then_reused(tmp_path):
+    spec = RunSpec("it2-fctc", "max", 0.25, 1, duration=SHORT)
+    first = execute(spec, tmp_path)
+    path = runner.model_path(tmp_path, spec)
+    assert first["status"] == "ok" and first["model"]["trained"] and path.exists()
+    assert first["config"]["training"]["training_noise"] == 0.25 and first["config"]["training"]["seed"] == 1
+    mtime = path.stat().st_mtime_ns
+    second = execute(spec, tmp_path)
+    assert second["model"]["trained"] is False and path.stat().st_mtime_ns == mtime
+    assert second["sae"] == first["sae"]
+
+
+def test_unreadable_cached_model_is_retrained(tmp_path):
+    spec = RunSpec("t1-fctc", "mean", 0.0, 0, duration=SHORT)
+    path = runner.model_path(tmp_path, spec)
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"not a model")
+    record = execute(spec, tmp_path)
+    assert record["status"] == "ok" and record["model"]["trained"]
+    assert any("unreadable" in w and "retraining" in w for w in record["warnings"])
+
+
+@pytest.mark.filterwarnings("ignore::controllers.rule_learning.UnreachedRulesWarning")
+def test_control_surface_spans_the_training_domain(tmp_path):
+    spec = RunSpec("it2-fctc", "max", 0.25, 0, duration=0.2)
+    ctrl, _ = fuzzy_controller(spec, tmp_path)
+    X, _ = record_training_data(spec.make_reference(), 0.25, 0)
+    x, y, lower, mid, upper = control_surface(ctrl, 20, points=5)
+    assert (x.min(), x.max()) == pytest.approx((X[:, 0].min(), X[:, 0].max()), rel=1e-9)
+    assert (y.min(), y.max()) == pytest.approx((X[:, 1].min(), X[:, 1].max()), rel=1e-9)
+    assert np.all(lower <= mid) and np.all(mid <= upper) and np.all(upper - lower > 0)
+    assert 70 < mid.mean() < 100  # g31, N: about a third of the moving weight
+
+
+# ---------------------------------------------------------------------------- resume
+
+def _table2(out, *extra):
+    return main(["table2", "--controllers", "ctc,t1-fctc", "--methods", "max", "--noise", "0,0.25", "--seeds", "2",
+                 "--duration", "0.1", "--jobs", "1", "--out", str(out), *extra])
+
+
+def _mtimes(folder):
+    return {p.name: p.stat().st_mtime_ns for p in folder.iterdir()}
+
+
+def test_interrupted_run_resumes_without_redoing_finished_work(tmp_path, monkeypatch):
+    calls = []
+
+    def interrupt_fifth(spec, out, trace=False):
+        if len(calls) == 4:
+            raise KeyboardInterrupt
+        calls.append(spec.key)
+        return execute(spec, out, trace)
+
+    monkeypatch.setattr(experiments, "execute", interrupt_fifth)
+    with pytest.raises(KeyboardInterrupt):
+        _table2(tmp_path)
+    runs = tmp_path / "runs"
+    assert sorted(p.stem for p in runs.iterdir()) == sorted(calls)
+    assert not (tmp_path / "results.json").exists()
+    finished = _mtimes(runs)
+
+    def counting(spec, out, trace=False):
+        calls.append(spec.key)
+        return execute(spec, out, trace)
+
+    monkeypatch.setattr(experiments, "execute", counting)
+    calls.clear()
+    _table2(tmp_path)
+    assert len(calls) == 4 and not set(calls) & {k[:-5] for k in finished}
+    assert all(_mtimes(runs)[name] == mtime for name, mtime in finished.items())
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert len(results["runs"]) == 8 and all(r["status"] == "ok" for r in results["runs"])
+
+    # A deleted run is the only work redone, and its trained model is reused.
+    models = _mtimes(tmp_path / "models")
+    lost = "t1-fctc-max-ellipse-d0.1-a0.25-s1"
+    (runs / f"{lost}.json").unlink()
+    calls.clear()
+    _table2(tmp_path)
+    assert calls == [lost]
+    assert _mtimes(tmp_path / "models") == models
+    assert storage.load_run(tmp_path, lost)["model"]["trained"] is False
+
+
+def test_crash_in_one_run_is_recorded_and_redone_on_rerun(tmp_path, monkeypatch):
+    episode = runner.run_episode
+
+    def crash_one(env, controller, seed):
+        if controller.name == "t1-fctc" and seed == 1 and env.sim.noise_level == 0.25:
+            raise RuntimeError("simulated crash")
+        return episode(env, controller, seed)
+
+    monkeypatch.setattr(runner, "run_episode", crash_one)
+    _table2(tmp_path)
+    results = json.loads((tmp_path / "results.json").read_text())
+    status = {r["key"]: r["status"] for r in results["runs"]}
+    crashed = "t1-fctc-max-ellipse-d0.1-a0.25-s1"
+    assert status.pop(crashed) == "error" and set(status.values()) == {"ok"}
+    assert "simulated crash" in storage.read_json(storage.run_path(tmp_path, crashed))["error"]
+    entry = next(e for e in results["experiments"]["table2"]["aggregates"]
+                 if e["controller"] == "t1-fctc" and e["noise"] == 0.25)
+    assert entry["failed"] == [crashed] and entry["n_ok"] == 1
+    assert crashed in (tmp_path / "report.md").read_text()
+    with open(tmp_path / "results.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 8 and [r["error"] for r in rows if r["status"] == "error"] == ["RuntimeError: simulated crash"]
+
+    monkeypatch.setattr(runner, "run_episode", episode)
+    calls = []
+    monkeypatch.setattr(experiments, "execute", lambda spec, out, trace=False: calls.append(spec.key) or
+                        execute(spec, out, trace))
+    _table2(tmp_path)
+    assert calls == [crashed] and storage.load_run(tmp_path, crashed)["status"] == "ok"
+
+
+# ---------------------------------------------------------------------------- parallel backends
+
+def test_runs_use_the_configured_joblib_backend(tmp_path):
+    used = []
+
+    class CountingBackend(ThreadingBackend):
+        def configure(self, *args, **kwargs):
+            used.append(True)
+            return super().configure(*args, **kwargs)
+
+    joblib.register_parallel_backend("counting", CountingBackend)
+    jobs = [Job(spec) for spec in Settings(("pd", "ctc"), noise=(0.25,), seeds=(0, 1), duration=0.02).specs()]
+    with joblib.parallel_config(backend="counting"):
+        parallel = execute_jobs(jobs, tmp_path / "a", n_jobs=2)
+    serial = execute_jobs(jobs, tmp_path / "b", n_jobs=1)
+    assert used and list(parallel) == list(serial) == [job.spec.key for job in jobs]
+    assert [r["sae"] for r in parallel.values()] == [r["sae"] for r in serial.values()]
+    assert len(list((tmp_path / "a" / "runs").iterdir())) == 4
+
+
+# ---------------------------------------------------------------------------- command line
+
+def test_all_writes_every_file(tmp_path):
+    out = tmp_path / "all"
+    assert main(["all", "--duration", "0.2", "--seeds", "1", "--jobs", "1", "--out", str(out)]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["schema"] == experiments.SCHEMA and results["command"] == "all"
+    assert set(results["experiments"]) == {"table2", "sweep", "timing", "paths", "surfaces"}
+    assert {"numpy", "scipy", "psp3", "python"} <= set(results["versions"])
+    keys = [r["key"] for r in results["runs"]]
+    assert len(keys) == len(set(keys)) == 2 + 11 * 5 + 6 and all(r["status"] == "ok" for r in results["runs"])
+    sweep = results["experiments"]["sweep"]
+    assert sorted({e["noise"] for e in sweep["aggregates"]}) == list(experiments.SWEEP_NOISE)
+    assert len(sweep["performance"]) == 22
+    by_key = {r["key"]: r for r in results["runs"]}
+    for p in sweep["performance"]:
+        t1 = by_key[f"t1-fctc-{p['method']}-ellipse-d0.2-a{p['noise']:g}-s0"]["sae"]
+        t2 = by_key[f"it2-fctc-{p['method']}-ellipse-d0.2-a{p['noise']:g}-s0"]["sae"]
+        assert p["values"] == pytest.approx([(t1 - t2) / t1 * 100])
+    timing = results["experiments"]["timing"]
+    assert all(by_key[k]["timing"] for k in timing["runs"]) and len(timing["runs"]) == 6
+    rows = (out / "results.csv").read_text().splitlines()
+    assert len(rows) == 1 + len(keys) and rows[0].startswith("key,controller,method,noise,seed")
+    report = (out / "report.md").read_text()
+    for heading in ("Table 2", "Table 3", "Fig. 12", "Figs. 9-10", "Fig. 11", "255 ms", "full ellipse only"):
+        assert heading in report
+    assert "0.5354" not in report  # the paper's Table 2 is for the full 4 s ellipse
+    results["experiments"]["table2"]["settings"]["duration"] = None
+    full = report_module.render(results)
+    assert all(f"{v:.4f}" in full for v in report_module.PAPER_TABLE2.values())
+    figures = [f for e in results["experiments"].values() for f in e.get("figures", [])]
+    assert sorted(figures) == sorted(["sweep.png", "surfaces-max.png", "surfaces-mean.png", "paths-a0-max.png",
+                                      "paths-a0-mean.png", "paths-a0.25-max.png", "paths-a0.25-mean.png"])
+    for name in figures:
+        data = (out / name).read_bytes()
+        assert data.startswith(PNG_SIGNATURE) and len(data) > 10_000 and f"]({name})" in report
+    assert not list(out.rglob("*.tmp"))
+
+
+BAD_ARGUMENTS = [
+    (["table2", "--controllers", "pd,lqr"], "valid names are pd, ctc, t1-fctc, it2-fctc"),
+    (["table2", "--controllers", "rl:/nonexistent/model.zip"], "cannot load 'rl:/nonexistent/model.zip'"),
+    (["sweep", "--noise", "0,1.5"], "numbers in [0, 1]"),
+    (["table2", "--noise", "low"], "numbers in [0, 1]"),
+    (["table2", "--methods", "max,median"], "max and/or mean"),
+    (["table2", "--seeds", "0"], "integer >= 1"),
+    (["table2", "--duration", "0.0005"], "multiple of the 1 ms control period"),
+    (["table2", "--reference", "circle"], "ellipse"),
+    (["table2", "--jobs", "0"], "non-zero integer"),
+    (["tabel2"], "choose from"),
+]
+
+
+@pytest.mark.parametrize("argv, accepted", BAD_ARGUMENTS)
+def test_bad_arguments_exit_2_saying_what_is_accepted(argv, accepted, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, "--out", str(tmp_path)])
+    assert exc.value.code == 2
+    assert accepted in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+def test_python_m_evaluate_exit_status():
+    proc = subprocess.run([sys.executable, "-m", "evaluate", "table2", "--controllers", "foo"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "unknown controller 'foo'" in proc.stderr
