@@ -1,0 +1,71 @@
+"""Wall time of the compiled model kernels (``psp3_gym/_kernels.py``).
+
+Times one call of ``model`` and ``acceleration`` on a single state, and ``batch_step``
+(one RK4 step with the start model given, as ``PSP3Robot.step`` calls it) at
+N = 1, 64 and 1024, reported per sample. Each figure is the median over ``--repeats``
+repeats (``time.perf_counter``) of the mean over a block of calls; the times include
+the Python-to-numba dispatch of each call. States are random in the workspace
+(q in [0.22, 0.38]^3 m, dq in [-0.3, 0.3]^3 m/s, tau in [-200, 200]^3 N).
+
+    python benchmarks/bench_kernels.py [--repeats 50]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from psp3_gym import _kernels as K
+from psp3_gym.robot import PSP3Robot
+
+
+def median_time(fn, calls: int, repeats: int) -> float:
+    """Median over ``repeats`` of the mean wall time (s) of ``fn()`` over ``calls`` calls."""
+    for _ in range(max(3, calls // 10)):  # warm-up: compilation, caches, threads
+        fn()
+    times = np.empty(repeats)
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        times[r] = (time.perf_counter() - t0) / calls
+    return float(np.median(times))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=50, help="timed repeats per figure")
+    args = parser.parse_args()
+
+    robot = PSP3Robot()
+    a, h, cth, sth = robot._a, robot._h, robot._cth, robot._sth
+    inertia, masses, limits = robot._inertia, robot._masses, robot._limits
+    rng = np.random.default_rng(0)
+
+    q = rng.uniform(0.22, 0.38, 3)
+    dq = rng.uniform(-0.3, 0.3, 3)
+    tau = rng.uniform(-200.0, 200.0, 3)
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    print(f"median of {args.repeats} repeats, microseconds; {os.cpu_count()} CPUs, load average {load}"
+          f" (numbers are only meaningful on an otherwise idle machine)")
+    t = median_time(lambda: K.model(q, dq, a, cth, sth, inertia, masses), 2000, args.repeats)
+    print(f"model                    {t * 1e6:8.3f} us / call")
+    t = median_time(lambda: K.acceleration(q, dq, tau, a, cth, sth, inertia, masses), 2000, args.repeats)
+    print(f"acceleration             {t * 1e6:8.3f} us / call")
+
+    for n in (1, 64, 1024):
+        Q = rng.uniform(0.22, 0.38, (n, 3))
+        DQ = rng.uniform(-0.3, 0.3, (n, 3))
+        TAU = rng.uniform(-200.0, 200.0, (n, 3))
+        M0, C0, G0 = K.batch_model(Q, DQ, a, cth, sth, inertia, masses)
+        calls = max(5, 2000 // n)
+        t = median_time(lambda: K.batch_step(Q, DQ, TAU, M0, C0, G0, 1e-3, 1, a, h, cth, sth,
+                                             inertia, masses, limits), calls, args.repeats)
+        print(f"batch_step N={n:<5d}       {t / n * 1e6:8.3f} us / sample  ({t * 1e6:9.1f} us / call)")
+
+
+if __name__ == "__main__":
+    main()
