@@ -44,8 +44,11 @@ def make(name: str, **params) -> Controller:
     ``rl:PATH`` loads a model trained by ``psp3-train`` from ``PATH``.
     """
     if isinstance(name, str) and name.startswith(RL_PREFIX):
+        if params:
+            raise ValueError(f"{RL_PREFIX}PATH takes no parameters (its settings are saved with the model), "
+                             f"got {sorted(params)}")
         from controllers.rl.agent import RLController
-        return RLController.load(name[len(RL_PREFIX):], **params)
+        return RLController.load(name[len(RL_PREFIX):])
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; valid names are {', '.join(available())}")
     return CONTROLLERS[name](**params)

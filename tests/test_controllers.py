@@ -64,6 +64,8 @@ def test_registry_builds_every_name_and_rejects_unknown():
     assert controllers.make("pd", kp=5.0).kp == 5.0
     with pytest.raises(ValueError, match="unknown controller 'lqr'; valid names are pd, ctc, t1-fctc, it2-fctc"):
         controllers.make("lqr")
+    with pytest.raises(ValueError, match="rl:PATH takes no parameters"):
+        controllers.make("rl:some/folder", kp=1.0)
 
 
 def test_pd_and_ctc_laws_by_hand():
