@@ -1,0 +1,143 @@
+"""Hyperparameters: the per-algorithm file (``hyperparams.yml``) and command-line overrides."""
+
+from __future__ import annotations
+
+import ast
+import inspect
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+HYPERPARAMS_FILE = Path(__file__).with_name("hyperparams.yml")
+"""The package's default hyperparameters."""
+
+NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
+"""Exploration noises of the off-policy algorithms (``noise_type``)."""
+
+OWN_KEYS = ("n_timesteps", "n_envs", "normalize", "noise_type", "noise_std")
+"""Keys handled by ``psp3-train``; all others go to the algorithm's constructor."""
+
+_NOT_SET_HERE = ("self", "env", "seed", "verbose", "device", "action_noise", "tensorboard_log", "_init_setup_model")
+
+
+@dataclass(frozen=True)
+class Hyperparams:
+    """Resolved hyperparameters of one run.
+
+    Attributes:
+        n_timesteps: policy steps to train for.
+        n_envs: training envs stepped together.
+        normalize: ``VecNormalize`` keyword arguments, or None for no normalisation.
+        noise_type: exploration noise of an off-policy algorithm, or None.
+        noise_std: its standard deviation, in units of the [-1, 1] action.
+        kwargs: keyword arguments of the algorithm's constructor.
+    """
+
+    n_timesteps: int
+    n_envs: int
+    normalize: dict[str, Any] | None
+    noise_type: str | None
+    noise_std: float
+    kwargs: dict[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The flat form of the file (``normalize: false`` when off)."""
+        own = {"n_timesteps": self.n_timesteps, "n_envs": self.n_envs,
+               "normalize": False if self.normalize is None else self.normalize}
+        if self.noise_type is not None:
+            own.update(noise_type=self.noise_type, noise_std=self.noise_std)
+        return {**own, **self.kwargs}
+
+
+def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
+    """``["learning_rate=1e-3", "policy_kwargs={'net_arch': [64, 64]}"]`` as a dict.
+
+    Values are read as Python literals (numbers, booleans, None, lists, dicts, quoted
+    strings); anything else is kept as a string (``policy=MlpPolicy``).
+    ValueError for an item without ``=`` or with an empty key.
+    """
+    overrides: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"hyperparams must be given as KEY=VALUE, got {item!r}")
+        try:
+            value = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            value = text
+        overrides[key.strip()] = value
+    return overrides
+
+
+def read_file(path: str | Path | None = None) -> dict[str, dict[str, Any]]:
+    """The hyperparameter file ``path`` (default :data:`HYPERPARAMS_FILE`): algorithm -> mapping.
+
+    FileNotFoundError if it is missing, ValueError if it is not such a YAML mapping.
+    """
+    try:
+        import yaml
+    except ImportError as exc:
+        from controllers.rl import INSTALL_HINT
+        raise ImportError(f"reading {path or HYPERPARAMS_FILE} needs PyYAML (part of the 'rl' extra): "
+                          f"{INSTALL_HINT}") from exc
+    path = Path(path) if path is not None else HYPERPARAMS_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"no hyperparameter file at {path}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path} is not valid YAML ({exc})") from exc
+    if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
+        raise ValueError(f"{path} must map each algorithm name to a mapping of hyperparameters")
+    return data
+
+
+def constructor_keys(algo: str) -> list[str]:
+    """Hyperparameters the algorithm's constructor accepts from the file (imports Stable-Baselines3)."""
+    from controllers.rl.settings import algorithm_class
+
+    params = inspect.signature(algorithm_class(algo).__init__).parameters
+    return [name for name in params if name not in _NOT_SET_HERE]
+
+
+def _positive_int(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"hyperparameter {name} must be an integer >= 1, got {value!r}")
+    return value
+
+
+def resolve(algo: str, overrides: dict[str, Any] | None = None, path: str | Path | None = None) -> Hyperparams:
+    """``algo``'s entry of the file at ``path``, updated with ``overrides``, checked.
+
+    ValueError naming the key and the accepted ones for an unknown key or a bad value.
+    """
+    entries = read_file(path)
+    if algo not in entries:
+        raise ValueError(f"{path or HYPERPARAMS_FILE} has no entry for {algo!r}; it has {', '.join(entries)}")
+    merged = {**entries[algo], **(overrides or {})}
+    accepted = constructor_keys(algo)
+    unknown = [key for key in merged if key not in OWN_KEYS and key not in accepted]
+    if unknown:
+        raise ValueError(f"unknown hyperparameter(s) {', '.join(map(repr, unknown))} for {algo}; "
+                         f"accepted: {', '.join(OWN_KEYS + tuple(accepted))}")
+    for key in ("n_timesteps", "n_envs"):
+        if key not in merged:
+            raise ValueError(f"hyperparameter {key} is missing for {algo}")
+    normalize = merged.pop("normalize", False)
+    if normalize is True:
+        normalize = {}
+    if normalize is not False and not isinstance(normalize, dict):
+        raise ValueError(f"hyperparameter normalize must be true, false or a mapping of VecNormalize "
+                         f"arguments, got {normalize!r}")
+    noise_type = merged.pop("noise_type", None)
+    noise_std = merged.pop("noise_std", 0.1)
+    if noise_type is not None:
+        if algo == "ppo" or noise_type not in NOISE_TYPES:
+            raise ValueError(f"hyperparameter noise_type must be one of {', '.join(NOISE_TYPES)} "
+                             f"(off-policy algorithms only), got {noise_type!r} for {algo}")
+        if isinstance(noise_std, bool) or not isinstance(noise_std, (int, float)) or not noise_std > 0:
+            raise ValueError(f"hyperparameter noise_std must be a number > 0, got {noise_std!r}")
+    return Hyperparams(n_timesteps=_positive_int("n_timesteps", merged.pop("n_timesteps")),
+                       n_envs=_positive_int("n_envs", merged.pop("n_envs")),
+                       normalize=None if normalize is False else normalize,
+                       noise_type=noise_type, noise_std=float(noise_std), kwargs=merged)

@@ -1,0 +1,58 @@
+# Default hyperparameters of psp3-train, one entry per algorithm (rl-baselines3-zoo style).
+# Override any key from the command line: psp3-train --hyperparams learning_rate=1e-3 batch_size=128
+#
+# Keys handled by psp3-train itself:
+#   n_timesteps   policy steps to train for (one per control period, 5 ms by default)
+#   n_envs        training envs stepped together (DummyVecEnv)
+#   normalize     VecNormalize keyword arguments, true (its defaults) or false (no normalisation)
+#   noise_type    off-policy exploration noise: normal or ornstein-uhlenbeck (TD3); noise_std its std
+# Every other key goes to the algorithm's constructor (policy_kwargs as a mapping).
+# Rewards are normalised for every algorithm: returns range from tens (good tracking) to about
+# 1e5 (an early crash, see TerminationPenalty), too wide for unscaled critic targets.
+# Write floats with a dot before the exponent (3.0e-4): YAML reads 3e-4 as a string.
+
+sac:
+  n_timesteps: 200000
+  n_envs: 1
+  normalize: {norm_obs: true, norm_reward: true}
+  policy: MlpPolicy
+  learning_rate: 3.0e-4
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  gamma: 0.99
+  tau: 0.005
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: {net_arch: [256, 256]}
+
+td3:
+  n_timesteps: 200000
+  n_envs: 1
+  normalize: {norm_obs: true, norm_reward: true}
+  noise_type: normal
+  noise_std: 0.1
+  policy: MlpPolicy
+  learning_rate: 1.0e-3
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: {net_arch: [400, 300]}
+
+ppo:
+  n_timesteps: 1000000
+  n_envs: 8
+  normalize: {norm_obs: true, norm_reward: true}
+  policy: MlpPolicy
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 3.0e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  policy_kwargs: {net_arch: [256, 256], log_std_init: -1.0}

@@ -1,0 +1,175 @@
+"""What a training run is: :class:`TrainSettings`, and the env and base controller they define."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+import controllers
+from controllers.base import Controller
+from controllers.registry import CONTROLLERS
+from controllers.rl.wrappers import (ForceAction, ForceMap, HoldAction, StepTimer, TerminationPenalty,
+                                     TrackingFeatures)
+from psp3_gym.env import PSP3Env
+from psp3_gym.references import REFERENCES, HarmonicReference, make_reference
+
+ALGORITHMS = ("sac", "td3", "ppo")
+"""Stable-Baselines3 algorithms ``psp3-train`` can use."""
+
+ENV_DT = 1e-3
+"""The env's control period, s: the evaluation period; the policy's is a multiple of it."""
+
+FORCE_LIMIT = 500.0
+"""Actuator force bound of the training env (``PSP3Env``'s default), N."""
+
+RESIDUAL_SCALE = 100.0
+"""Default force of a unit learned action on top of a base controller, N."""
+
+FUZZY_BASES = ("t1-fctc", "it2-fctc")
+"""Base controllers that are fitted (at the training noise level) before training."""
+
+
+def _number(name: str, value, low: float, high: float, *, low_open: bool = False) -> float:
+    interval = f"{'(' if low_open else '['}{low:g}, {high:g}]"
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number in {interval}, got {value!r}") from None
+    if not np.isfinite(value) or (value <= low if low_open else value < low) or value > high:
+        raise ValueError(f"{name} must be in {interval}, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """Everything that defines a training run (saved as ``settings.json`` beside the model).
+
+    Args:
+        algo: ``"sac"``, ``"td3"`` or ``"ppo"``.
+        noise: Eq. 17 alpha of the training env's model noise (and of a fuzzy base's
+            training data), in [0, 1]. A policy without a model-based base never sees the model.
+        reference: reference name (``"ellipse"``, ``"figure-eight"``, ``"random"``, ``"random-SEED"``).
+        duration: reference length in s (None: the reference's own, 4 s); a multiple of 1 ms.
+        initial_error: largest initial joint displacement of a training episode, m, in [0, 0.02].
+        control_period: the policy's control period, s: a multiple of the env's 1 ms, in [1 ms, 100 ms].
+        residual: registry name of the base controller of residual learning, or None.
+        action_scale: force of a unit learned action, N, in (0, 500] (None: the force limit,
+            500 N, without a base; :data:`RESIDUAL_SCALE` with one).
+        termination_penalty: on leaving the workspace, reward subtracted per remaining
+            policy step of the episode (a crash scores like a ``termination_penalty`` mm tip
+            error until the end), >= 0.
+        seed: seed of the model, the training envs (``seed + i``), the evaluation env
+            (``seed + 10000``) and a fuzzy base's fit.
+        hyperparams: overrides of the algorithm's entry in the hyperparameter file.
+        hyperparams_file: that file (None: the package's ``hyperparams.yml``).
+    """
+
+    algo: str = "sac"
+    noise: float = 0.0
+    reference: str = "ellipse"
+    duration: float | None = None
+    initial_error: float = 0.0
+    control_period: float = 0.005
+    residual: str | None = None
+    action_scale: float | None = None
+    termination_penalty: float = 100.0
+    seed: int = 0
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+    hyperparams_file: str | None = None
+
+    def __post_init__(self):
+        if self.algo not in ALGORITHMS:
+            raise ValueError(f"algo must be one of {', '.join(ALGORITHMS)}, got {self.algo!r}")
+        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen dataclass)
+        set_("noise", _number("noise", self.noise, 0.0, 1.0))
+        try:
+            make_reference(self.reference)
+        except ValueError:
+            raise ValueError(f"reference must be one of {', '.join(REFERENCES)} or 'random-SEED', "
+                             f"got {self.reference!r}") from None
+        if self.duration is not None:
+            set_("duration", _number("duration", self.duration, 0.0, 3600.0, low_open=True))
+            if abs(round(self.duration / ENV_DT) * ENV_DT - self.duration) > 1e-9:
+                raise ValueError(f"duration must be a multiple of {ENV_DT:g} s, got {self.duration!r}")
+        set_("initial_error", _number("initial_error", self.initial_error, 0.0, 0.02))
+        set_("control_period", _number("control_period", self.control_period, ENV_DT, 0.1))
+        if abs(self.hold * ENV_DT - self.control_period) > 1e-9:
+            raise ValueError(f"control_period must be a multiple of the env's {ENV_DT:g} s, got {self.control_period!r}")
+        if self.residual is not None and self.residual not in CONTROLLERS:
+            raise ValueError(f"residual must be one of {', '.join(CONTROLLERS)} (or None), got {self.residual!r}")
+        if self.action_scale is not None:
+            set_("action_scale", _number("action_scale", self.action_scale, 0.0, FORCE_LIMIT, low_open=True))
+        set_("termination_penalty", _number("termination_penalty", self.termination_penalty, 0.0, 1e9))
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        set_("seed", int(self.seed))
+        if not isinstance(self.hyperparams, dict):
+            raise ValueError(f"hyperparams must be a dict of overrides, got {self.hyperparams!r}")
+
+    @property
+    def hold(self) -> int:
+        """Env steps (1 ms) per policy action."""
+        return int(round(self.control_period / ENV_DT))
+
+    @property
+    def force_scale(self) -> float:
+        """Force of a unit learned action, N (``action_scale`` or its default)."""
+        if self.action_scale is not None:
+            return self.action_scale
+        return RESIDUAL_SCALE if self.residual is not None else FORCE_LIMIT
+
+    @property
+    def tag(self) -> str:
+        """Short file-name-safe name, e.g. ``sac-res-pd-ellipse-a0.25-s0``."""
+        base = f"-res-{self.residual}" if self.residual else ""
+        duration = "" if self.duration is None else f"-d{self.duration:g}"
+        return f"{self.algo}{base}-{self.reference}{duration}-a{self.noise:g}-s{self.seed}"
+
+    def make_reference(self) -> HarmonicReference:
+        """The training reference, shortened to ``duration`` if given."""
+        reference = make_reference(self.reference)
+        return reference if self.duration is None else dataclasses.replace(reference, duration=self.duration)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready fields."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "TrainSettings":
+        """Settings from :meth:`to_dict`; ValueError on unknown or invalid fields."""
+        unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise ValueError(f"unknown settings {sorted(unknown)}")
+        return cls(**data)
+
+
+def make_base(settings: TrainSettings) -> Controller | None:
+    """The residual base controller, fuzzy ones fitted on the training reference at the
+    training noise level with the training seed; None without residual learning."""
+    if settings.residual is None:
+        return None
+    base = controllers.make(settings.residual)
+    if settings.residual in FUZZY_BASES:
+        base.fit(reference=settings.make_reference(), training_noise=settings.noise, seed=settings.seed)
+    return base
+
+
+def make_env(settings: TrainSettings, base: Controller | None) -> tuple[TrackingFeatures, StepTimer]:
+    """The training env of ``settings`` (the stack of :mod:`controllers.rl.wrappers`) and its timer."""
+    env = PSP3Env(noise_level=settings.noise, reference=settings.make_reference(), dt=ENV_DT,
+                  force_limit=FORCE_LIMIT, initial_error=settings.initial_error)
+    timer = StepTimer(env)
+    wrapped = ForceAction(timer, ForceMap(settings.force_scale, base))
+    wrapped = TerminationPenalty(HoldAction(wrapped, settings.hold), settings.termination_penalty, settings.hold)
+    return TrackingFeatures(wrapped), timer
+
+
+def algorithm_class(algo: str):
+    """The Stable-Baselines3 class of ``algo`` (imports Stable-Baselines3)."""
+    from controllers.rl import require_sb3
+
+    sb3 = require_sb3()
+    return {"sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}[algo]
