@@ -589,32 +589,19 @@ def batch_jacobian_rate(Q, DQ, a, cth, sth):
 
 
 @njit(**_JIT)
-def _model_sample(k, Q, DQ, a, cth, sth, inertia, masses, M, C, G):
-    Mk, Ck, Gk, _, _, _, _ = _model(_vec(Q[k]), _vec(DQ[k]), a, _vec(cth), _vec(sth), _rows(inertia),
-                                    _vec(masses))
-    _store_rows(M[k], Mk)
-    _store_rows(C[k], Ck)
-    for i in range(3):
-        G[k, i] = Gk[i]
-
-
-@njit(**_JIT)
 def batch_model(Q, DQ, a, cth, sth, inertia, masses):
     n = Q.shape[0]
     M = np.empty((n, 3, 3))
     C = np.empty((n, 3, 3))
     G = np.empty((n, 3))
+    c, s, I, ms = _vec(cth), _vec(sth), _rows(inertia), _vec(masses)
     for k in range(n):
-        _model_sample(k, Q, DQ, a, cth, sth, inertia, masses, M, C, G)
+        Mk, Ck, Gk, _, _, _, _ = _model(_vec(Q[k]), _vec(DQ[k]), a, c, s, I, ms)
+        _store_rows(M[k], Mk)
+        _store_rows(C[k], Ck)
+        for i in range(3):
+            G[k, i] = Gk[i]
     return M, C, G
-
-
-@njit(**_JIT)
-def _bias_sample(k, Q, DQ, a, cth, sth, inertia, masses, M, h):
-    Mk, hk = _bias(_vec(Q[k]), _vec(DQ[k]), a, _vec(cth), _vec(sth), _rows(inertia), _vec(masses))
-    _store_rows(M[k], Mk)
-    for i in range(3):
-        h[k, i] = hk[i]
 
 
 @njit(**_JIT)
@@ -622,8 +609,12 @@ def batch_bias_force(Q, DQ, a, cth, sth, inertia, masses):
     n = Q.shape[0]
     M = np.empty((n, 3, 3))
     h = np.empty((n, 3))
+    c, s, I, ms = _vec(cth), _vec(sth), _rows(inertia), _vec(masses)
     for k in range(n):
-        _bias_sample(k, Q, DQ, a, cth, sth, inertia, masses, M, h)
+        Mk, hk = _bias(_vec(Q[k]), _vec(DQ[k]), a, c, s, I, ms)
+        _store_rows(M[k], Mk)
+        for i in range(3):
+            h[k, i] = hk[i]
     return M, h
 
 
