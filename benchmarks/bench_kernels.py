@@ -1,6 +1,6 @@
 """Wall time of the compiled model kernels (``psp3_gym/_kernels.py``).
 
-Times one call of ``model`` and ``acceleration`` on a single state, and ``batch_step``
+Times one call of ``batch_model`` and ``batch_bias_force`` on a single state, and ``batch_step``
 (one RK4 step with the start model given, as ``PSP3Robot.step`` calls it) at
 N = 1, 64 and 1024, reported per sample. Each figure is the median over ``--repeats``
 repeats (``time.perf_counter``) of the mean over a block of calls; the times include
@@ -47,14 +47,14 @@ def main() -> None:
 
     q = rng.uniform(0.22, 0.38, 3)
     dq = rng.uniform(-0.3, 0.3, 3)
-    tau = rng.uniform(-200.0, 200.0, 3)
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
     print(f"median of {args.repeats} repeats, microseconds; {os.cpu_count()} CPUs, load average {load}"
           f" (numbers are only meaningful on an otherwise idle machine)")
-    t = median_time(lambda: K.model(q, dq, a, cth, sth, inertia, masses), 2000, args.repeats)
-    print(f"model                    {t * 1e6:8.3f} us / call")
-    t = median_time(lambda: K.acceleration(q, dq, tau, a, cth, sth, inertia, masses), 2000, args.repeats)
-    print(f"acceleration             {t * 1e6:8.3f} us / call")
+    Q1, DQ1 = q[None], dq[None]
+    t = median_time(lambda: K.batch_model(Q1, DQ1, a, cth, sth, inertia, masses), 2000, args.repeats)
+    print(f"batch_model N=1          {t * 1e6:8.3f} us / call  (M, C, G)")
+    t = median_time(lambda: K.batch_bias_force(Q1, DQ1, a, cth, sth, inertia, masses), 2000, args.repeats)
+    print(f"batch_bias_force N=1     {t * 1e6:8.3f} us / call  (M, C dq + G: forward dynamics)")
 
     for n in (1, 64, 1024):
         Q = rng.uniform(0.22, 0.38, (n, 3))

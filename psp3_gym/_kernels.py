@@ -1,4 +1,5 @@
-"""Compiled single-sample kernels of the 3-PSP model and their batch loops.
+"""Compiled kernels of the 3-PSP model: single-sample tuple arithmetic and the batch loops
+that :class:`~psp3_gym.robot.PSP3Robot` calls.
 
 Notation follows ``DESIGN.md`` section 1. ``geom = (a, h)``; ``cth, sth`` are the
 cosines and sines of the column angles; ``inertia`` is the 3x3 rotating inertia in
@@ -15,7 +16,7 @@ the star frame ``(x, y, n)`` without forming the 9x9 matrix ``A``: with
 
 Implementation. The hot path allocates nothing: 3-vectors and 3x3 matrices are tuples of
 floats (LLVM keeps them in registers), every helper returns new tuples, and only the
-public functions allocate arrays, for their outputs. Jacobian-like matrices are stored as
+``batch_*`` functions allocate arrays, for their outputs. Jacobian-like matrices are stored as
 tuples of columns (one per joint), others as tuples of rows. Every quantity is computed
 with the same floating-point operations in the same order as the earlier array
 implementation (world-frame right-hand sides and ``I_w = R I R^T``), so results are
@@ -127,13 +128,6 @@ def _to_world(R, u):
 
 
 @njit(**_JIT)
-def _vec_out(u):
-    out = np.empty(3)
-    out[0], out[1], out[2] = u[0], u[1], u[2]
-    return out
-
-
-@njit(**_JIT)
 def _store_cols(out, cols):
     """Write a column-stored 3x3 tuple matrix into the array ``out``."""
     for j in range(3):
@@ -149,36 +143,11 @@ def _store_rows(out, rows):
 
 
 @njit(**_JIT)
-def _cols_out(cols):
-    out = np.empty((3, 3))
-    _store_cols(out, cols)
-    return out
-
-
-@njit(**_JIT)
-def _rows_out(rows):
-    out = np.empty((3, 3))
-    _store_rows(out, rows)
-    return out
-
-
-@njit(**_JIT)
 def _finite(u):
     return np.isfinite(u[0]) and np.isfinite(u[1]) and np.isfinite(u[2])
 
 
 # ----------------------------------------------------------------------------- kinematics
-
-@njit(**_JIT)
-def joint_centres(q, a, cth, sth):
-    """Spherical-joint centres ``S_i`` (3x3, row i), m."""
-    S = np.empty((3, 3))
-    for i in range(3):
-        S[i, 0] = a * cth[i]
-        S[i, 1] = a * sth[i]
-        S[i, 2] = q[i]
-    return S
-
 
 @njit(**_JIT)
 def _vertex(Si, Sj, Sk):
@@ -219,13 +188,6 @@ def _geometry(q, a, c, s):
     y = _cross(n, x)
     rho = (rho0, _norm(_sub(S1, P)), _norm(_sub(S2, P)))
     return P, (x, y, n), rho, (cos0, cos1, cos2)
-
-
-@njit(**_JIT)
-def pose(q, a, cth, sth):
-    """Closed-form forward kinematics: star centre ``P``, orientation ``R``, slides ``rho``."""
-    P, R, rho, _ = _geometry(q, a, _vec(cth), _vec(sth))
-    return _vec_out(P), _cols_out(R), _vec_out(rho)
 
 
 @njit(**_JIT)
@@ -318,27 +280,6 @@ def _rate_maps(dq, rho, Jw, Jr, R, e, t, K1inv, K2inv):
     return (dv0, dv1, dv2), (dw0, dw1, dw2), (dr0, dr1, dr2)
 
 
-@njit(**_JIT)
-def jacobian(q, a, cth, sth):
-    """Pose and velocity maps: ``P, R, rho, Jv, Jw, Jrho`` (each J 3x3, columns = joints)."""
-    c, s = _vec(cth), _vec(sth)
-    P, R, rho, _ = _geometry(q, a, c, s)
-    Jv, Jw, Jr, K1inv, K2inv, _, _ = _velocity_maps(R, rho, c, s)
-    return (_vec_out(P), _cols_out(R), _vec_out(rho), _cols_out(Jv), _cols_out(Jw), _cols_out(Jr),
-            _rows_out(K1inv), _rows_out(K2inv))
-
-
-@njit(**_JIT)
-def jacobian_rate(q, dq, a, cth, sth):
-    """``Jv, Jw, Jrho`` and their time derivatives ``Jdv, Jdw, Jdrho`` (DESIGN: Jd = -A^-1 Ad J)."""
-    c, s = _vec(cth), _vec(sth)
-    P, R, rho, _ = _geometry(q, a, c, s)
-    Jv, Jw, Jr, K1inv, K2inv, e, t = _velocity_maps(R, rho, c, s)
-    Jdv, Jdw, Jdr = _rate_maps(_vec(dq), rho, Jw, Jr, R, e, t, K1inv, K2inv)
-    return (_vec_out(P), _cols_out(R), _vec_out(rho), _cols_out(Jv), _cols_out(Jw), _cols_out(Jr),
-            _cols_out(Jdv), _cols_out(Jdw), _cols_out(Jdr))
-
-
 # ----------------------------------------------------------------------------- dynamics
 
 @njit(**_JIT)
@@ -392,13 +333,6 @@ def _model(q, dq, a, c, s, I, masses):
 
 
 @njit(**_JIT)
-def model(q, dq, a, cth, sth, inertia, masses):
-    """Dynamic model ``M`` (3x3, kg), ``C`` (3x3, kg/s), ``G`` (3, N)."""
-    M, C, G, _, _, _, _ = _model(_vec(q), _vec(dq), a, _vec(cth), _vec(sth), _rows(inertia), _vec(masses))
-    return _rows_out(M), _rows_out(C), _vec_out(G)
-
-
-@njit(**_JIT)
 def _bias_rhs(omega, we, rho_i, rhod_i):
     """Leg right-hand side of the acceleration analysis, ``-(2 rhod_i (w x e_i) + rho_i w x (w x e_i))``."""
     b = _cross(omega, we)
@@ -430,13 +364,6 @@ def _bias(q, dq, a, c, s, I, masses):
 
 
 @njit(**_JIT)
-def bias_force(q, dq, a, cth, sth, inertia, masses):
-    """``M`` and ``C(q, dq) dq + G(q)`` from the acceleration analysis (one bias solve)."""
-    M, h = _bias(_vec(q), _vec(dq), a, _vec(cth), _vec(sth), _rows(inertia), _vec(masses))
-    return _rows_out(M), _vec_out(h)
-
-
-@njit(**_JIT)
 def _acc(q, dq, tau, a, c, s, I, masses):
     """Forward dynamics ``ddq = M^-1 (tau - h)`` on tuples."""
     M, h = _bias(q, dq, a, c, s, I, masses)
@@ -444,14 +371,9 @@ def _acc(q, dq, tau, a, c, s, I, masses):
 
 
 @njit(**_JIT)
-def acceleration(q, dq, tau, a, cth, sth, inertia, masses):
-    """Forward dynamics ``ddq = M^-1 (tau - C dq - G)``, m/s^2."""
-    return _vec_out(_acc(_vec(q), _vec(dq), _vec(tau), a, _vec(cth), _vec(sth), _rows(inertia), _vec(masses)))
-
-
-@njit(**_JIT)
 def _rk4(q, dq, tau, ddq0, dt, a, c, s, I, masses):
-    """One classical RK4 step on tuples (see :func:`rk4`)."""
+    """One classical Runge-Kutta step of length ``dt`` with zero-order-hold ``tau``, on tuples;
+    ``ddq0`` is the acceleration at the start of the step (often already known)."""
     half = 0.5 * dt
     k1q, k1v = dq, ddq0
     q2, v2 = _axpy(q, half, k1q), _axpy(dq, half, k1v)
@@ -470,25 +392,7 @@ def _rk4(q, dq, tau, ddq0, dt, a, c, s, I, masses):
     return q_new, dq_new
 
 
-@njit(**_JIT)
-def rk4(q, dq, tau, ddq0, dt, a, cth, sth, inertia, masses):
-    """One classical Runge-Kutta step of length ``dt`` with zero-order-hold ``tau``.
-
-    ``ddq0`` is the acceleration at the start of the step (often already known).
-    """
-    q_new, dq_new = _rk4(_vec(q), _vec(dq), _vec(tau), _vec(ddq0), dt, a, _vec(cth), _vec(sth),
-                         _rows(inertia), _vec(masses))
-    return _vec_out(q_new), _vec_out(dq_new)
-
-
 # ----------------------------------------------------------------------------- workspace
-
-@njit(**_JIT)
-def interior_cosines(q, a, cth, sth):
-    """Cosines of the interior angles of the triangle of S-joints (angle 120 deg is singular)."""
-    _, _, _, cosines = _geometry(q, a, _vec(cth), _vec(sth))
-    return _vec_out(cosines)
-
 
 @njit(**_JIT)
 def _in_stroke(q, limits):
