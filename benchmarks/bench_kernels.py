@@ -13,13 +13,17 @@ the Python-to-numba dispatch of each call. States are random in the workspace
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 
 from psp3_gym import _kernels as K
 from psp3_gym.robot import PSP3Robot
+
+BASELINE = json.loads(Path(__file__).with_name("baseline.json").read_text())
 
 
 def median_time(fn, calls: int, repeats: int) -> float:
@@ -41,8 +45,7 @@ def main() -> None:
     args = parser.parse_args()
 
     robot = PSP3Robot()
-    a, h, cth, sth = robot._a, robot._h, robot._cth, robot._sth
-    inertia, masses, limits = robot._inertia, robot._masses, robot._limits
+    geometry, body, limits = robot.geometry, robot.body, robot.limits
     rng = np.random.default_rng(0)
 
     q = rng.uniform(0.22, 0.38, 3)
@@ -51,20 +54,23 @@ def main() -> None:
     print(f"median of {args.repeats} repeats, microseconds; {os.cpu_count()} CPUs, load average {load}"
           f" (numbers are only meaningful on an otherwise idle machine)")
     Q1, DQ1 = q[None], dq[None]
-    t = median_time(lambda: K.batch_model(Q1, DQ1, a, cth, sth, inertia, masses), 2000, args.repeats)
-    print(f"batch_model N=1          {t * 1e6:8.3f} us / call  (M, C, G)")
-    t = median_time(lambda: K.batch_bias_force(Q1, DQ1, a, cth, sth, inertia, masses), 2000, args.repeats)
-    print(f"batch_bias_force N=1     {t * 1e6:8.3f} us / call  (M, C dq + G: forward dynamics)")
+    t = median_time(lambda: K.batch_model(Q1, DQ1, geometry, body), 2000, args.repeats)
+    print(f"batch_model N=1          {t * 1e6:8.3f} us / call  (M, C, G)   0.1.0: {BASELINE['batch_model_n1_us']} us")
+    t = median_time(lambda: K.batch_bias_force(Q1, DQ1, geometry, body), 2000, args.repeats)
+    print(f"batch_bias_force N=1     {t * 1e6:8.3f} us / call  (M, C dq + G: forward dynamics)   "
+          f"0.1.0: {BASELINE['batch_bias_force_n1_us']} us")
 
     for n in (1, 64, 1024):
         Q = rng.uniform(0.22, 0.38, (n, 3))
         DQ = rng.uniform(-0.3, 0.3, (n, 3))
         TAU = rng.uniform(-200.0, 200.0, (n, 3))
-        M0, C0, G0 = K.batch_model(Q, DQ, a, cth, sth, inertia, masses)
+        M0, C0, G0 = K.batch_model(Q, DQ, geometry, body)
         calls = max(5, 2000 // n)
-        t = median_time(lambda: K.batch_step(Q, DQ, TAU, M0, C0, G0, 1e-3, 1, a, h, cth, sth,
-                                             inertia, masses, limits), calls, args.repeats)
-        print(f"batch_step N={n:<5d}       {t / n * 1e6:8.3f} us / sample  ({t * 1e6:9.1f} us / call)")
+        t = median_time(lambda: K.batch_step(Q, DQ, TAU, M0, C0, G0, 1e-3, 1, geometry, body, limits),
+                        calls, args.repeats)
+        old = BASELINE["batch_step_us_per_sample"][str(n)]
+        print(f"batch_step N={n:<5d}       {t / n * 1e6:8.3f} us / sample  ({t * 1e6:9.1f} us / call)"
+              f"   0.1.0: {old} us -> x{old / (t / n * 1e6):.2f}")
 
 
 if __name__ == "__main__":

@@ -1,13 +1,26 @@
-"""Compiled kernels of the 3-PSP model: single-sample tuple arithmetic and the batch loops
-that :class:`~psp3_gym.robot.PSP3Robot` calls.
+"""Compiled kernels of the 3-PSP model (``docs/design.md``, "The robot").
 
-Notation follows ``DESIGN.md`` section 1. ``geom = (a, h)``; ``cth, sth`` are the
-cosines and sines of the column angles; ``inertia`` is the 3x3 rotating inertia in
-the star frame; ``masses = (m_leg, m_star, g)``.
+Layouts. Python hands the kernels plain float arrays (cheap to pass to numba); each
+kernel turns them into named tuples at entry, so that the helpers below take
+``geo: Geometry``, ``body: Body`` and ``lim: Limits`` instead of long positional lists:
 
-The closure equations ``A x = r`` (9 unknowns ``x = [v_P; w; rhod]``) are solved in
-the star frame ``(x, y, n)`` without forming the 9x9 matrix ``A``: with
-``e_i = c_i x + s_i y`` and ``t_i = n x e_i`` the components of leg ``i``'s equation
+- ``geometry`` (8,): ``[radius a (m), tool length h (m), cos th_1..3, sin th_1..3]``
+  of the three guide columns (:func:`pack_geometry`);
+- ``bodies`` (N, 7) or (1, 7), one row per robot: ``[m_leg (kg), m_star (kg),
+  payload (kg), g (m/s^2), I_1, I_2, I_3 (kg m^2)]``: the mass translating with each
+  active joint, the star's mass, a point mass at the tool tip, gravity and the
+  principal moments (star frame) of everything rotating with the star; one row serves
+  every state of a batch (:func:`pack_body`);
+- ``limits`` (4,): ``[q_low, q_high (m), rho_max (m), cos_min]``: guide strokes, arm
+  length and the smallest allowed cosine of an interior angle of the triangle of
+  S-joints (:func:`pack_limits`).
+
+Batched inputs are C-contiguous float64 arrays ``Q, DQ, TAU`` of shape (N, 3) (m,
+m/s, N); matrices are returned as (N, 3, 3), vectors as (N, 3).
+
+Closure solve. ``A x = r`` (9 unknowns ``x = [v_P; w; rhod]``) is solved in the star
+frame ``(x, y, n)`` without forming the 9x9 matrix: with ``e_i = c_i x + s_i y`` and
+``t_i = n x e_i``, the components of leg ``i``'s equation
 ``v + rho_i (w x e_i) + rhod_i e_i = r_i`` along ``n``, ``t_i`` and ``e_i`` are
 
     v.n - rho_i w.t_i = r_i.n        -> 3x3 system K1 in (v_n, w_x, w_y)
@@ -15,12 +28,11 @@ the star frame ``(x, y, n)`` without forming the 9x9 matrix ``A``: with
     rhod_i = r_i.e_i - v.e_i
 
 Implementation. The hot path allocates nothing: 3-vectors and 3x3 matrices are tuples of
-floats (LLVM keeps them in registers), every helper returns new tuples, and only the
-``batch_*`` functions allocate arrays, for their outputs. Jacobian-like matrices are stored as
-tuples of columns (one per joint), others as tuples of rows. Every quantity is computed
-with the same floating-point operations in the same order as the earlier array
-implementation (world-frame right-hand sides and ``I_w = R I R^T``), so results are
-bit-identical to it; keep that in mind before "simplifying" an expression.
+floats (LLVM keeps them in registers) and only the ``batch_*`` functions allocate
+arrays, for their outputs. Jacobian-like matrices are tuples of columns (one per
+joint), others tuples of rows. The values are pinned by golden-value tests
+(``tests/test_golden.py``): an episode recorded with release 0.1.0 is reproduced to
+1e-12 relative.
 
 Batch loops are serial: numba's threads (``prange``) halve ``batch_step`` at N >= 16 on
 idle cores but made it several times slower whenever other processes kept the two cores
@@ -29,74 +41,146 @@ busy, and the serial loop already meets the vector env's throughput goal.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
 _SQRT3_2 = np.sqrt(3.0) / 2.0
-_JIT = dict(cache=True, error_model="numpy")  # no fastmath: the NaN checks must survive
+JIT = dict(cache=True, error_model="numpy")  # no fastmath: the NaN checks must survive
+"""numba options of every kernel of the package."""
+
+GEOMETRY_SIZE, BODY_SIZE, LIMITS_SIZE = 8, 7, 4
+"""Lengths of the packed ``geometry``, ``bodies`` rows and ``limits`` arrays."""
+
+
+class Geometry(NamedTuple):
+    """Column radius ``a`` and tool length ``h`` (m); column cosines and sines."""
+
+    radius: float
+    tool: float
+    cos: tuple
+    sin: tuple
+
+
+class Body(NamedTuple):
+    """Inertial parameters of one robot (kg, m/s^2, kg m^2; see the module docstring)."""
+
+    leg_mass: float
+    star_mass: float
+    payload: float
+    gravity: float
+    inertia: tuple
+
+
+class Limits(NamedTuple):
+    """Workspace: guide strokes and arm length (m), smallest interior-angle cosine."""
+
+    q_low: float
+    q_high: float
+    rho_max: float
+    cos_min: float
+
+
+def pack_geometry(radius: float, tool: float, column_angles_deg) -> np.ndarray:
+    """The ``geometry`` array of a robot (layout in the module docstring)."""
+    theta = np.deg2rad(np.asarray(column_angles_deg, dtype=np.float64))
+    return np.concatenate([[radius, tool], np.cos(theta), np.sin(theta)])
+
+
+def pack_body(leg_mass, star_mass, payload, gravity, inertia) -> np.ndarray:
+    """``bodies`` rows (N, 7) from per-robot values (scalars or (N,), ``inertia`` (3,) or (N, 3))."""
+    leg_mass, star_mass, payload, gravity = np.broadcast_arrays(
+        *(np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in (leg_mass, star_mass, payload, gravity)))
+    inertia = np.broadcast_to(np.asarray(inertia, dtype=np.float64), leg_mass.shape + (3,))
+    return np.ascontiguousarray(np.column_stack([leg_mass, star_mass, payload, gravity, inertia]))
+
+
+def pack_limits(q_low: float, q_high: float, rho_max: float, margin_deg: float) -> np.ndarray:
+    """The ``limits`` array: strokes, arm length and the singularity margin in degrees."""
+    return np.array([q_low, q_high, rho_max, np.cos(np.deg2rad(120.0 - margin_deg))])
+
+
+@njit(**JIT)
+def geometry_of(g):
+    """A packed ``geometry`` array as a :class:`Geometry`."""
+    return Geometry(g[0], g[1], (g[2], g[3], g[4]), (g[5], g[6], g[7]))
+
+
+@njit(**JIT)
+def body_of(bodies, k):
+    """Row ``k`` of ``bodies`` as a :class:`Body` (row 0 when there is a single row)."""
+    b = bodies[k if bodies.shape[0] > 1 else 0]
+    return Body(b[0], b[1], b[2], b[3], (b[4], b[5], b[6]))
+
+
+@njit(**JIT)
+def limits_of(lim):
+    """A packed ``limits`` array as :class:`Limits`."""
+    return Limits(lim[0], lim[1], lim[2], lim[3])
 
 
 # ----------------------------------------------------------------------------- tuples
 
-@njit(**_JIT)
-def _vec(x):
+@njit(**JIT)
+def vec(x):
     """First three entries of an array (or tuple) as a 3-tuple."""
     return (x[0], x[1], x[2])
 
 
-@njit(**_JIT)
-def _rows(A):
+@njit(**JIT)
+def rows(A):
     """A 3x3 array as a tuple of row 3-tuples."""
     return ((A[0, 0], A[0, 1], A[0, 2]), (A[1, 0], A[1, 1], A[1, 2]), (A[2, 0], A[2, 1], A[2, 2]))
 
 
-@njit(**_JIT)
-def _dot(u, v):
+@njit(**JIT)
+def dot(u, v):
     return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
 
 
-@njit(**_JIT)
-def _norm(u):
+@njit(**JIT)
+def norm(u):
     return np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
 
 
-@njit(**_JIT)
-def _cross(u, v):
+@njit(**JIT)
+def cross(u, v):
     return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
 
 
-@njit(**_JIT)
-def _add(u, v):
+@njit(**JIT)
+def add(u, v):
     return (u[0] + v[0], u[1] + v[1], u[2] + v[2])
 
 
-@njit(**_JIT)
-def _sub(u, v):
+@njit(**JIT)
+def sub(u, v):
     return (u[0] - v[0], u[1] - v[1], u[2] - v[2])
 
 
-@njit(**_JIT)
-def _axpy(u, s, v):
+@njit(**JIT)
+def axpy(u, s, v):
     """``u + s v``."""
     return (u[0] + s * v[0], u[1] + s * v[1], u[2] + s * v[2])
 
 
-@njit(**_JIT)
-def _mv(A, x):
+@njit(**JIT)
+def mv(A, x):
     """``A x`` for a row-stored 3x3 matrix."""
-    return (_dot(A[0], x), _dot(A[1], x), _dot(A[2], x))
+    return (dot(A[0], x), dot(A[1], x), dot(A[2], x))
 
 
-@njit(**_JIT)
-def _combine(cols, x):
+@njit(**JIT)
+def combine(cols, x):
     """``sum_j x_j cols_j``: a column-stored 3x3 matrix times a vector."""
     return ((cols[0][0] * x[0] + cols[1][0] * x[1]) + cols[2][0] * x[2],
             (cols[0][1] * x[0] + cols[1][1] * x[1]) + cols[2][1] * x[2],
             (cols[0][2] * x[0] + cols[1][2] * x[1]) + cols[2][2] * x[2])
 
 
-@njit(**_JIT)
-def _inv3(K):
+@njit(**JIT)
+def inv3(K):
     """Inverse of a row-stored 3x3 matrix by its adjugate (inf/nan when singular)."""
     i00 = K[1][1] * K[2][2] - K[1][2] * K[2][1]
     i01 = K[0][2] * K[2][1] - K[0][1] * K[2][2]
@@ -112,13 +196,13 @@ def _inv3(K):
             (i20 / det, i21 / det, i22 / det))
 
 
-@njit(**_JIT)
-def _solve3(M, b):
+@njit(**JIT)
+def solve3(M, b):
     """``M^-1 b`` for a row-stored 3x3 ``M``."""
-    return _mv(_inv3(M), b)
+    return mv(inv3(M), b)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _to_world(R, u):
     """World components of the star-frame vector ``u`` (``R = (x, y, n)``, the columns)."""
     x, y, n = R
@@ -127,7 +211,7 @@ def _to_world(R, u):
             (u[0] * x[2] + u[1] * y[2]) + u[2] * n[2])
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _store_cols(out, cols):
     """Write a column-stored 3x3 tuple matrix into the array ``out``."""
     for j in range(3):
@@ -135,41 +219,43 @@ def _store_cols(out, cols):
             out[i, j] = cols[j][i]
 
 
-@njit(**_JIT)
-def _store_rows(out, rows):
+@njit(**JIT)
+def _store_rows(out, rows_):
     for i in range(3):
         for j in range(3):
-            out[i, j] = rows[i][j]
+            out[i, j] = rows_[i][j]
 
 
-@njit(**_JIT)
-def _finite(u):
+@njit(**JIT)
+def finite(u):
     return np.isfinite(u[0]) and np.isfinite(u[1]) and np.isfinite(u[2])
 
 
 # ----------------------------------------------------------------------------- kinematics
 
-@njit(**_JIT)
+@njit(**JIT)
 def _vertex(Si, Sj, Sk):
     """Interior cosine, Fermat weight ``l_i / sin(A_i + 60 deg)`` and ``(Sj - Si) x (Sk - Si)``
     at vertex ``S_i`` of the triangle of S-joints."""
-    u = _sub(Sj, Si)
-    v = _sub(Sk, Si)
-    lu_lv = _norm(u) * _norm(v)
-    cos_a = _dot(u, v) / lu_lv
-    uv = _cross(u, v)
-    sin_a = _norm(uv) / lu_lv
-    weight = _norm(_sub(Sk, Sj)) / (0.5 * sin_a + _SQRT3_2 * cos_a)
+    u = sub(Sj, Si)
+    v = sub(Sk, Si)
+    lu_lv = norm(u) * norm(v)
+    cos_a = dot(u, v) / lu_lv
+    uv = cross(u, v)
+    sin_a = norm(uv) / lu_lv
+    weight = norm(sub(Sk, Sj)) / (0.5 * sin_a + _SQRT3_2 * cos_a)
     return cos_a, weight, uv
 
 
-@njit(**_JIT)
-def _geometry(q, a, c, s):
-    """Closed-form forward kinematics (``c, s`` column cosines and sines as tuples).
+@njit(**JIT)
+def pose(q, geo):
+    """Closed-form forward kinematics at joint positions ``q`` (m).
 
-    Returns the star centre ``P`` (Fermat point), the frame ``R = (x, y, n)`` (its
-    columns), the slides ``rho`` and the interior cosines of the S-joint triangle.
+    Returns the star centre ``P`` (the Fermat point of the S-joints, m), the frame
+    ``R = (x, y, n)`` (its columns), the slides ``rho`` (m) and the interior cosines of
+    the S-joint triangle.
     """
+    a, c, s = geo.radius, geo.cos, geo.sin
     S0 = (a * c[0], a * s[0], q[0])
     S1 = (a * c[1], a * s[1], q[1])
     S2 = (a * c[2], a * s[2], q[2])
@@ -180,17 +266,23 @@ def _geometry(q, a, c, s):
     P = (((w0 * S0[0] + w1 * S1[0]) + w2 * S2[0]) / total,
          ((w0 * S0[1] + w1 * S1[1]) + w2 * S2[1]) / total,
          ((w0 * S0[2] + w1 * S1[2]) + w2 * S2[2]) / total)
-    ln = _norm(n)
+    ln = norm(n)
     n = (n[0] / ln, n[1] / ln, n[2] / ln)
-    d0 = _sub(S0, P)
-    rho0 = _norm(d0)
+    d0 = sub(S0, P)
+    rho0 = norm(d0)
     x = (d0[0] / rho0, d0[1] / rho0, d0[2] / rho0)
-    y = _cross(n, x)
-    rho = (rho0, _norm(_sub(S1, P)), _norm(_sub(S2, P)))
+    y = cross(n, x)
+    rho = (rho0, norm(sub(S1, P)), norm(sub(S2, P)))
     return P, (x, y, n), rho, (cos0, cos1, cos2)
 
 
-@njit(**_JIT)
+@njit(**JIT)
+def tool_tip(P, R, geo):
+    """Tool-tip position ``P - h n`` (m)."""
+    return axpy(P, -geo.tool, R[2])
+
+
+@njit(**JIT)
 def _closure_inverses(rho, c, s):
     """``K1^-1`` and ``K2^-1`` (row-stored) of the closure solve (module docstring)."""
     K1 = ((1.0, rho[0] * s[0], -rho[0] * c[0]),
@@ -199,17 +291,17 @@ def _closure_inverses(rho, c, s):
     K2 = ((-s[0], c[0], rho[0]),
           (-s[1], c[1], rho[1]),
           (-s[2], c[2], rho[2]))
-    return _inv3(K1), _inv3(K2)
+    return inv3(K1), inv3(K2)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _plane(R, ci, si):
     """``ci x + si y`` (world): the leg direction ``e_i`` or, with ``(-s_i, c_i)``, ``t_i = n x e_i``."""
     x, y = R[0], R[1]
     return (ci * x[0] + si * y[0], ci * x[1] + si * y[1], ci * x[2] + si * y[2])
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _leg_frames(R, c, s):
     """World leg directions ``e_i`` and their normals ``t_i = n x e_i`` in the star plane."""
     e = (_plane(R, c[0], s[0]), _plane(R, c[1], s[1]), _plane(R, c[2], s[2]))
@@ -217,171 +309,235 @@ def _leg_frames(R, c, s):
     return e, t
 
 
-@njit(**_JIT)
-def _closure(r0, r1, r2, R, e, t, K1inv, K2inv):
+class Legs(NamedTuple):
+    """What every solve of the closure equations at one pose needs: the frame, the slides,
+    the inverses of the two 3x3 systems and the world leg frames ``e_i``, ``t_i``."""
+
+    R: tuple
+    rho: tuple
+    K1inv: tuple
+    K2inv: tuple
+    e: tuple
+    t: tuple
+
+
+@njit(**JIT)
+def legs(R, rho, geo):
+    """The :class:`Legs` of the pose ``(R, rho)``."""
+    K1inv, K2inv = _closure_inverses(rho, geo.cos, geo.sin)
+    e, t = _leg_frames(R, geo.cos, geo.sin)
+    return Legs(R, rho, K1inv, K2inv, e, t)
+
+
+@njit(**JIT)
+def _closure(r0, r1, r2, lg):
     """Solve ``A x = r`` for one right-hand side, the legs' world vectors ``r_i``.
 
     Returns the world ``v`` and ``w`` and the slide rates ``rhod`` (one per leg).
     """
+    R, e, t = lg.R, lg.e, lg.t
     n = R[2]
-    rn = (_dot(r0, n), _dot(r1, n), _dot(r2, n))
-    rt = (_dot(r0, t[0]), _dot(r1, t[1]), _dot(r2, t[2]))
-    a1 = _mv(K1inv, rn)  # (v_n, w_x, w_y)
-    a2 = _mv(K2inv, rt)  # (v_x, v_y, w_n)
+    rn = (dot(r0, n), dot(r1, n), dot(r2, n))
+    rt = (dot(r0, t[0]), dot(r1, t[1]), dot(r2, t[2]))
+    a1 = mv(lg.K1inv, rn)  # (v_n, w_x, w_y)
+    a2 = mv(lg.K2inv, rt)  # (v_x, v_y, w_n)
     v = _to_world(R, (a2[0], a2[1], a1[0]))
     w = _to_world(R, (a1[1], a1[2], a2[2]))
-    rhod = (_dot(_sub(r0, v), e[0]), _dot(_sub(r1, v), e[1]), _dot(_sub(r2, v), e[2]))  # (r_i - v) . e_i
+    rhod = (dot(sub(r0, v), e[0]), dot(sub(r1, v), e[1]), dot(sub(r2, v), e[2]))  # (r_i - v) . e_i
     return v, w, rhod
 
 
-@njit(**_JIT)
-def _velocity_maps(R, rho, c, s):
+@njit(**JIT)
+def velocity_maps(lg):
     """``J = A^-1 B`` column-stored (one column per joint): ``Jv, Jw`` (world) and ``Jr``
-    (column j = slide rates of the three legs); also ``K1^-1, K2^-1`` and the leg frames."""
-    K1inv, K2inv = _closure_inverses(rho, c, s)
-    e, t = _leg_frames(R, c, s)
+    (column j = slide rates of the three legs)."""
     z = (0.0, 0.0, 1.0)  # B selects e_z
     o = (0.0, 0.0, 0.0)
-    v0, w0, r0 = _closure(z, o, o, R, e, t, K1inv, K2inv)
-    v1, w1, r1 = _closure(o, z, o, R, e, t, K1inv, K2inv)
-    v2, w2, r2 = _closure(o, o, z, R, e, t, K1inv, K2inv)
-    return (v0, v1, v2), (w0, w1, w2), (r0, r1, r2), K1inv, K2inv, e, t
+    v0, w0, r0 = _closure(z, o, o, lg)
+    v1, w1, r1 = _closure(o, z, o, lg)
+    v2, w2, r2 = _closure(o, o, z, lg)
+    return (v0, v1, v2), (w0, w1, w2), (r0, r1, r2)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _rate_rhs(e, we, wj, rho_i, rhod_i, jr_ij):
     """Leg ``i``, joint ``j`` right-hand side of ``A Jd = -Ad J``:
     ``rhod_i (e_i x Jw_j) + rho_i ((w x e_i) x Jw_j) - (w x e_i) Jr_ij``."""
-    a = _cross(e, wj)
-    b = _cross(we, wj)
+    a = cross(e, wj)
+    b = cross(we, wj)
     return (rhod_i * a[0] + rho_i * b[0] - we[0] * jr_ij,
             rhod_i * a[1] + rho_i * b[1] - we[1] * jr_ij,
             rhod_i * a[2] + rho_i * b[2] - we[2] * jr_ij)
 
 
-@njit(**_JIT)
-def _rate_column(j, rhod, rho, Jw, Jr, R, e, t, we, K1inv, K2inv):
+@njit(**JIT)
+def _rate_column(j, rhod, Jw, Jr, we, lg):
     """Column ``j`` of ``Jd = -A^-1 Ad J``: ``Jdv_j, Jdw_j, Jdr_j``."""
-    wj = Jw[j]
+    wj, e, rho = Jw[j], lg.e, lg.rho
     return _closure(_rate_rhs(e[0], we[0], wj, rho[0], rhod[0], Jr[j][0]),
                     _rate_rhs(e[1], we[1], wj, rho[1], rhod[1], Jr[j][1]),
-                    _rate_rhs(e[2], we[2], wj, rho[2], rhod[2], Jr[j][2]), R, e, t, K1inv, K2inv)
+                    _rate_rhs(e[2], we[2], wj, rho[2], rhod[2], Jr[j][2]), lg)
 
 
-@njit(**_JIT)
-def _rate_maps(dq, rho, Jw, Jr, R, e, t, K1inv, K2inv):
-    """``Jdv, Jdw, Jdr`` (column-stored, world), DESIGN: ``Jd = -A^-1 Ad J``."""
-    omega = _combine(Jw, dq)  # star angular velocity
-    rhod = _combine(Jr, dq)   # slide rates
-    we = (_cross(omega, e[0]), _cross(omega, e[1]), _cross(omega, e[2]))  # w x e_i
-    dv0, dw0, dr0 = _rate_column(0, rhod, rho, Jw, Jr, R, e, t, we, K1inv, K2inv)
-    dv1, dw1, dr1 = _rate_column(1, rhod, rho, Jw, Jr, R, e, t, we, K1inv, K2inv)
-    dv2, dw2, dr2 = _rate_column(2, rhod, rho, Jw, Jr, R, e, t, we, K1inv, K2inv)
+@njit(**JIT)
+def rate_maps(dq, Jw, Jr, lg):
+    """``Jdv, Jdw, Jdr`` (column-stored, world): ``Jd = -A^-1 Ad J`` along ``dq``."""
+    omega = combine(Jw, dq)  # star angular velocity
+    rhod = combine(Jr, dq)   # slide rates
+    e = lg.e
+    we = (cross(omega, e[0]), cross(omega, e[1]), cross(omega, e[2]))  # w x e_i
+    dv0, dw0, dr0 = _rate_column(0, rhod, Jw, Jr, we, lg)
+    dv1, dw1, dr1 = _rate_column(1, rhod, Jw, Jr, we, lg)
+    dv2, dw2, dr2 = _rate_column(2, rhod, Jw, Jr, we, lg)
     return (dv0, dv1, dv2), (dw0, dw1, dw2), (dr0, dr1, dr2)
+
+
+@njit(**JIT)
+def _tip_columns(Jv, Jw, n, h):
+    """Columns of the tip Jacobian ``Jv_j - h (Jw_j x n)``."""
+    return (axpy(Jv[0], -h, cross(Jw[0], n)), axpy(Jv[1], -h, cross(Jw[1], n)), axpy(Jv[2], -h, cross(Jw[2], n)))
 
 
 # ----------------------------------------------------------------------------- dynamics
 
-@njit(**_JIT)
-def _world_inertia(R, I):
-    """``I_w = R I R^T`` (row-stored; ``R`` by columns, ``I`` by rows)."""
-    Rrows = ((R[0][0], R[1][0], R[2][0]), (R[0][1], R[1][1], R[2][1]), (R[0][2], R[1][2], R[2][2]))
-    I_cols = ((I[0][0], I[1][0], I[2][0]), (I[0][1], I[1][1], I[2][1]), (I[0][2], I[1][2], I[2][2]))
-    RI = (_mv(I_cols, Rrows[0]), _mv(I_cols, Rrows[1]), _mv(I_cols, Rrows[2]))  # rows of R I
-    return (_mv(Rrows, RI[0]), _mv(Rrows, RI[1]), _mv(Rrows, RI[2]))
+@njit(**JIT)
+def _world_inertia(R, inertia):
+    """``I_w = R diag(inertia) R^T`` (row-stored; ``R`` by columns)."""
+    x, y, n = R
+    d0, d1, d2 = inertia
+    return (((x[0] * d0 * x[0] + y[0] * d1 * y[0]) + n[0] * d2 * n[0],
+             (x[0] * d0 * x[1] + y[0] * d1 * y[1]) + n[0] * d2 * n[1],
+             (x[0] * d0 * x[2] + y[0] * d1 * y[2]) + n[0] * d2 * n[2]),
+            ((x[1] * d0 * x[0] + y[1] * d1 * y[0]) + n[1] * d2 * n[0],
+             (x[1] * d0 * x[1] + y[1] * d1 * y[1]) + n[1] * d2 * n[1],
+             (x[1] * d0 * x[2] + y[1] * d1 * y[2]) + n[1] * d2 * n[2]),
+            ((x[2] * d0 * x[0] + y[2] * d1 * y[0]) + n[2] * d2 * n[0],
+             (x[2] * d0 * x[1] + y[2] * d1 * y[1]) + n[2] * d2 * n[1],
+             (x[2] * d0 * x[2] + y[2] * d1 * y[2]) + n[2] * d2 * n[2]))
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _gram(A, Ad, m, B, D):
     """``m A^T Ad + B^T D`` (row-stored) for column-stored ``A, Ad, B, D``."""
-    return ((m * _dot(A[0], Ad[0]) + _dot(B[0], D[0]), m * _dot(A[0], Ad[1]) + _dot(B[0], D[1]),
-             m * _dot(A[0], Ad[2]) + _dot(B[0], D[2])),
-            (m * _dot(A[1], Ad[0]) + _dot(B[1], D[0]), m * _dot(A[1], Ad[1]) + _dot(B[1], D[1]),
-             m * _dot(A[1], Ad[2]) + _dot(B[1], D[2])),
-            (m * _dot(A[2], Ad[0]) + _dot(B[2], D[0]), m * _dot(A[2], Ad[1]) + _dot(B[2], D[1]),
-             m * _dot(A[2], Ad[2]) + _dot(B[2], D[2])))
+    return ((m * dot(A[0], Ad[0]) + dot(B[0], D[0]), m * dot(A[0], Ad[1]) + dot(B[0], D[1]),
+             m * dot(A[0], Ad[2]) + dot(B[0], D[2])),
+            (m * dot(A[1], Ad[0]) + dot(B[1], D[0]), m * dot(A[1], Ad[1]) + dot(B[1], D[1]),
+             m * dot(A[1], Ad[2]) + dot(B[1], D[2])),
+            (m * dot(A[2], Ad[0]) + dot(B[2], D[0]), m * dot(A[2], Ad[1]) + dot(B[2], D[1]),
+             m * dot(A[2], Ad[2]) + dot(B[2], D[2])))
 
 
-@njit(**_JIT)
-def _mass_gravity(Jv, Jw, Iw, masses):
-    """``M = m_leg I_3 + m_star Jv^T Jv + Jw^T I_w Jw`` (row-stored), the columns
-    ``I_w Jw_j`` and ``G = g (m_leg [1,1,1] + m_star Jv^T e_z)``."""
-    m_leg, m_star, g = masses
-    IwJw = (_mv(Iw, Jw[0]), _mv(Iw, Jw[1]), _mv(Iw, Jw[2]))
+@njit(**JIT)
+def _add_gram(M, m, A, B):
+    """``M + m A^T B`` (row-stored ``M``; column-stored ``A, B``)."""
+    return ((M[0][0] + m * dot(A[0], B[0]), M[0][1] + m * dot(A[0], B[1]), M[0][2] + m * dot(A[0], B[2])),
+            (M[1][0] + m * dot(A[1], B[0]), M[1][1] + m * dot(A[1], B[1]), M[1][2] + m * dot(A[1], B[2])),
+            (M[2][0] + m * dot(A[2], B[0]), M[2][1] + m * dot(A[2], B[1]), M[2][2] + m * dot(A[2], B[2])))
+
+
+@njit(**JIT)
+def _mass_gravity(Jv, Jw, Jt, Iw, body):
+    """``M = m_leg I_3 + m_star Jv^T Jv + Jw^T I_w Jw + m_p Jt^T Jt`` (row-stored), the
+    columns ``I_w Jw_j`` and ``G = g (m_leg [1,1,1] + m_star Jv^T e_z + m_p Jt^T e_z)``."""
+    m_leg, m_star, m_p, g = body.leg_mass, body.star_mass, body.payload, body.gravity
+    IwJw = (mv(Iw, Jw[0]), mv(Iw, Jw[1]), mv(Iw, Jw[2]))
     M = _gram(Jv, Jv, m_star, Jw, IwJw)
     M = ((M[0][0] + m_leg, M[0][1], M[0][2]), (M[1][0], M[1][1] + m_leg, M[1][2]),
          (M[2][0], M[2][1], M[2][2] + m_leg))
     G = (g * (m_leg + m_star * Jv[0][2]), g * (m_leg + m_star * Jv[1][2]), g * (m_leg + m_star * Jv[2][2]))
+    if m_p != 0.0:
+        M = _add_gram(M, m_p, Jt, Jt)
+        G = (G[0] + m_p * g * Jt[0][2], G[1] + m_p * g * Jt[1][2], G[2] + m_p * g * Jt[2][2])
     return M, IwJw, G
 
 
-@njit(**_JIT)
-def _model(q, dq, a, c, s, I, masses):
-    """``M, C, G`` (row-stored tuples) and the pose ``P, R, rho, cosines`` at ``(q, dq)``."""
-    P, R, rho, cosines = _geometry(q, a, c, s)
-    Jv, Jw, Jr, K1inv, K2inv, e, t = _velocity_maps(R, rho, c, s)
-    Jdv, Jdw, _ = _rate_maps(dq, rho, Jw, Jr, R, e, t, K1inv, K2inv)
-    Iw = _world_inertia(R, I)
-    omega = _combine(Jw, dq)
-    M, IwJw, G = _mass_gravity(Jv, Jw, Iw, masses)
-    # C = m_star Jv^T Jdv + Jw^T (I_w Jdw + [w]x I_w Jw)
-    D = (_add(_mv(Iw, Jdw[0]), _cross(omega, IwJw[0])),
-         _add(_mv(Iw, Jdw[1]), _cross(omega, IwJw[1])),
-         _add(_mv(Iw, Jdw[2]), _cross(omega, IwJw[2])))
-    C = _gram(Jv, Jdv, masses[1], Jw, D)
+@njit(**JIT)
+def model(q, dq, geo, body):
+    """``M, C, G`` (row-stored tuples; kg, kg/s, N) and the pose ``P, R, rho, cosines`` at ``(q, dq)``."""
+    P, R, rho, cosines = pose(q, geo)
+    lg = legs(R, rho, geo)
+    Jv, Jw, Jr = velocity_maps(lg)
+    Jdv, Jdw, _ = rate_maps(dq, Jw, Jr, lg)
+    Iw = _world_inertia(R, body.inertia)
+    omega = combine(Jw, dq)
+    n = R[2]
+    Jt = _tip_columns(Jv, Jw, n, geo.tool)
+    M, IwJw, G = _mass_gravity(Jv, Jw, Jt, Iw, body)
+    # C = m_star Jv^T Jdv + Jw^T (I_w Jdw + [w]x I_w Jw) + m_p Jt^T Jdt
+    D = (add(mv(Iw, Jdw[0]), cross(omega, IwJw[0])),
+         add(mv(Iw, Jdw[1]), cross(omega, IwJw[1])),
+         add(mv(Iw, Jdw[2]), cross(omega, IwJw[2])))
+    C = _gram(Jv, Jdv, body.star_mass, Jw, D)
+    if body.payload != 0.0:
+        # d/dt (Jv_j - h Jw_j x n) = Jdv_j - h (Jdw_j x n + Jw_j x (w x n))
+        wn = cross(omega, n)
+        h = geo.tool
+        Jdt = (axpy(Jdv[0], -h, add(cross(Jdw[0], n), cross(Jw[0], wn))),
+               axpy(Jdv[1], -h, add(cross(Jdw[1], n), cross(Jw[1], wn))),
+               axpy(Jdv[2], -h, add(cross(Jdw[2], n), cross(Jw[2], wn))))
+        C = _add_gram(C, body.payload, Jt, Jdt)
     return M, C, G, P, R, rho, cosines
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _bias_rhs(omega, we, rho_i, rhod_i):
     """Leg right-hand side of the acceleration analysis, ``-(2 rhod_i (w x e_i) + rho_i w x (w x e_i))``."""
-    b = _cross(omega, we)
+    b = cross(omega, we)
     return (-(2.0 * rhod_i * we[0] + rho_i * b[0]),
             -(2.0 * rhod_i * we[1] + rho_i * b[1]),
             -(2.0 * rhod_i * we[2] + rho_i * b[2]))
 
 
-@njit(**_JIT)
-def _bias(q, dq, a, c, s, I, masses):
+@njit(**JIT)
+def bias(q, dq, geo, body):
     """``M`` and ``h = C dq + G`` (row-stored / tuple) from one bias solve."""
-    m_star = masses[1]
-    _, R, rho, _ = _geometry(q, a, c, s)
-    Jv, Jw, Jr, K1inv, K2inv, e, t = _velocity_maps(R, rho, c, s)
-    omega = _combine(Jw, dq)
-    rhod = _combine(Jr, dq)
-    we = (_cross(omega, e[0]), _cross(omega, e[1]), _cross(omega, e[2]))  # w x e_i
+    m_star = body.star_mass
+    _, R, rho, _ = pose(q, geo)
+    lg = legs(R, rho, geo)
+    Jv, Jw, Jr = velocity_maps(lg)
+    omega = combine(Jw, dq)
+    rhod = combine(Jr, dq)
+    e = lg.e
+    we = (cross(omega, e[0]), cross(omega, e[1]), cross(omega, e[2]))  # w x e_i
     # A xdd = B qdd - b: the bias solve gives the velocity-product accelerations of P and w
     acc_v, acc_w, _ = _closure(_bias_rhs(omega, we[0], rho[0], rhod[0]), _bias_rhs(omega, we[1], rho[1], rhod[1]),
-                               _bias_rhs(omega, we[2], rho[2], rhod[2]), R, e, t, K1inv, K2inv)
-    Iw = _world_inertia(R, I)
-    M, _, G = _mass_gravity(Jv, Jw, Iw, masses)
-    # h = m_star Jv^T acc_v + Jw^T (I_w acc_w + w x I_w w) + G
-    u = _add(_mv(Iw, acc_w), _cross(omega, _mv(Iw, omega)))
-    h = ((m_star * _dot(Jv[0], acc_v) + _dot(Jw[0], u)) + G[0],
-         (m_star * _dot(Jv[1], acc_v) + _dot(Jw[1], u)) + G[1],
-         (m_star * _dot(Jv[2], acc_v) + _dot(Jw[2], u)) + G[2])
+                               _bias_rhs(omega, we[2], rho[2], rhod[2]), lg)
+    Iw = _world_inertia(R, body.inertia)
+    n = R[2]
+    Jt = _tip_columns(Jv, Jw, n, geo.tool)
+    M, _, G = _mass_gravity(Jv, Jw, Jt, Iw, body)
+    # h = m_star Jv^T acc_v + Jw^T (I_w acc_w + w x I_w w) + m_p Jt^T acc_tip + G
+    u = add(mv(Iw, acc_w), cross(omega, mv(Iw, omega)))
+    h = ((m_star * dot(Jv[0], acc_v) + dot(Jw[0], u)) + G[0],
+         (m_star * dot(Jv[1], acc_v) + dot(Jw[1], u)) + G[1],
+         (m_star * dot(Jv[2], acc_v) + dot(Jw[2], u)) + G[2])
+    if body.payload != 0.0:
+        # tip acceleration at zero joint acceleration: acc_v - h (acc_w x n + w x (w x n))
+        acc_tip = axpy(acc_v, -geo.tool, add(cross(acc_w, n), cross(omega, cross(omega, n))))
+        m_p = body.payload
+        h = (h[0] + m_p * dot(Jt[0], acc_tip), h[1] + m_p * dot(Jt[1], acc_tip), h[2] + m_p * dot(Jt[2], acc_tip))
     return M, h
 
 
-@njit(**_JIT)
-def _acc(q, dq, tau, a, c, s, I, masses):
-    """Forward dynamics ``ddq = M^-1 (tau - h)`` on tuples."""
-    M, h = _bias(q, dq, a, c, s, I, masses)
-    return _solve3(M, _sub(tau, h))
+@njit(**JIT)
+def acceleration(q, dq, tau, geo, body):
+    """Forward dynamics ``ddq = M^-1 (tau - h)`` on tuples (m/s^2)."""
+    M, h = bias(q, dq, geo, body)
+    return solve3(M, sub(tau, h))
 
 
-@njit(**_JIT)
-def _rk4(q, dq, tau, ddq0, dt, a, c, s, I, masses):
-    """One classical Runge-Kutta step of length ``dt`` with zero-order-hold ``tau``, on tuples;
-    ``ddq0`` is the acceleration at the start of the step (often already known)."""
+@njit(**JIT)
+def rk4(q, dq, tau, ddq0, dt, geo, body):
+    """One classical Runge-Kutta step of length ``dt`` (s) with zero-order-hold ``tau`` (N),
+    on tuples; ``ddq0`` is the acceleration at the start of the step (often already known)."""
     half = 0.5 * dt
     k1q, k1v = dq, ddq0
-    q2, v2 = _axpy(q, half, k1q), _axpy(dq, half, k1v)
-    k2q, k2v = v2, _acc(q2, v2, tau, a, c, s, I, masses)
-    q3, v3 = _axpy(q, half, k2q), _axpy(dq, half, k2v)
-    k3q, k3v = v3, _acc(q3, v3, tau, a, c, s, I, masses)
-    q4, v4 = _axpy(q, dt, k3q), _axpy(dq, dt, k3v)
-    k4q, k4v = v4, _acc(q4, v4, tau, a, c, s, I, masses)
+    q2, v2 = axpy(q, half, k1q), axpy(dq, half, k1v)
+    k2q, k2v = v2, acceleration(q2, v2, tau, geo, body)
+    q3, v3 = axpy(q, half, k2q), axpy(dq, half, k2v)
+    k3q, k3v = v3, acceleration(q3, v3, tau, geo, body)
+    q4, v4 = axpy(q, dt, k3q), axpy(dq, dt, k3v)
+    k4q, k4v = v4, acceleration(q4, v4, tau, geo, body)
     sixth = dt / 6.0
     q_new = (q[0] + sixth * (((k1q[0] + 2.0 * k2q[0]) + 2.0 * k3q[0]) + k4q[0]),
              q[1] + sixth * (((k1q[1] + 2.0 * k2q[1]) + 2.0 * k3q[1]) + k4q[1]),
@@ -392,51 +548,54 @@ def _rk4(q, dq, tau, ddq0, dt, a, c, s, I, masses):
     return q_new, dq_new
 
 
+@njit(**JIT)
+def integrate(q, dq, tau, ddq0, dt, substeps, geo, body):
+    """``substeps`` RK4 steps of ``dt / substeps`` from ``(q, dq)``; ``ddq0`` the acceleration at the start."""
+    step = dt / substeps
+    for sub_ in range(substeps):
+        if sub_ > 0:
+            ddq0 = acceleration(q, dq, tau, geo, body)
+        q, dq = rk4(q, dq, tau, ddq0, step, geo, body)
+    return q, dq
+
+
 # ----------------------------------------------------------------------------- workspace
 
-@njit(**_JIT)
-def _in_stroke(q, limits):
+@njit(**JIT)
+def _in_stroke(q, lim):
     for i in range(3):
-        if not (limits[0] <= q[i] <= limits[1]):
+        if not (lim.q_low <= q[i] <= lim.q_high):
             return False
     return True
 
 
-@njit(**_JIT)
-def _in_workspace(q, rho, cosines, limits):
-    """:func:`workspace_ok` given the pose at ``q``."""
-    if not _in_stroke(q, limits):
+@njit(**JIT)
+def in_workspace(q, rho, cosines, lim):
+    """Whether the pose at ``q`` (its slides and interior cosines given) is inside the
+    workspace: strokes, arm length, singularity margin. False for any non-finite ``q``."""
+    if not _in_stroke(q, lim):
         return False
     for i in range(3):
-        if not (cosines[i] >= limits[3]):
+        if not (cosines[i] >= lim.cos_min):
             return False
     for i in range(3):
-        if not (rho[i] <= limits[2]):
+        if not (rho[i] <= lim.rho_max):
             return False
     return True
-
-
-@njit(**_JIT)
-def workspace_ok(q, a, cth, sth, limits):
-    """``limits = (q_low, q_high, rho_max, cos_min)``: strokes, arm length and the smallest
-    allowed cosine of an interior angle. False for any non-finite ``q``."""
-    if not _in_stroke(q, limits):
-        return False
-    _, _, rho, cosines = _geometry(q, a, _vec(cth), _vec(sth))
-    return _in_workspace(q, rho, cosines, limits)
 
 
 # ----------------------------------------------------------------------------- batches
 
-@njit(**_JIT)
-def batch_pose(Q, a, cth, sth):
+@njit(**JIT)
+def batch_pose(Q, geometry):
+    """Star centres ``P`` (N, 3) m, frames ``R`` (N, 3, 3) (columns x, y, n) and slides ``rho`` (N, 3) m."""
+    geo = geometry_of(geometry)
     n = Q.shape[0]
-    c, s = _vec(cth), _vec(sth)
     P = np.empty((n, 3))
     R = np.empty((n, 3, 3))
     rho = np.empty((n, 3))
     for k in range(n):
-        Pk, Rk, rk, _ = _geometry(Q[k], a, c, s)
+        Pk, Rk, rk, _ = pose(vec(Q[k]), geo)
         for i in range(3):
             P[k, i] = Pk[i]
             rho[k, i] = rk[i]
@@ -444,63 +603,75 @@ def batch_pose(Q, a, cth, sth):
     return P, R, rho
 
 
-@njit(**_JIT)
-def batch_interior_cosines(Q, a, cth, sth):
-    c, s = _vec(cth), _vec(sth)
+@njit(**JIT)
+def batch_interior_cosines(Q, geometry):
+    """Cosines (N, 3) of the interior angles of the triangle of S-joints."""
+    geo = geometry_of(geometry)
     cos = np.empty((Q.shape[0], 3))
     for k in range(Q.shape[0]):
-        _, _, _, ck = _geometry(Q[k], a, c, s)
+        _, _, _, ck = pose(vec(Q[k]), geo)
         for i in range(3):
             cos[k, i] = ck[i]
     return cos
 
 
-@njit(**_JIT)
-def batch_workspace_ok(Q, a, cth, sth, limits):
+@njit(**JIT)
+def batch_workspace_ok(Q, geometry, limits):
+    """Whether each row of ``Q`` is finite and inside the workspace, (N,) bool."""
+    geo, lim = geometry_of(geometry), limits_of(limits)
     ok = np.empty(Q.shape[0], dtype=np.bool_)
     for k in range(Q.shape[0]):
-        ok[k] = workspace_ok(Q[k], a, cth, sth, limits)
+        q = vec(Q[k])
+        if _in_stroke(q, lim):
+            _, _, rho, cosines = pose(q, geo)
+            ok[k] = in_workspace(q, rho, cosines, lim)
+        else:
+            ok[k] = False
     return ok
 
 
-@njit(**_JIT)
-def batch_jacobian(Q, a, cth, sth):
+@njit(**JIT)
+def batch_jacobian(Q, geometry):
+    """``J`` (N, 9, 3): rows ``v_P`` (m/s), ``w`` (rad/s), ``rhod`` (m/s) per unit joint rate."""
+    geo = geometry_of(geometry)
     n = Q.shape[0]
-    c, s = _vec(cth), _vec(sth)
     J = np.empty((n, 9, 3))
     for k in range(n):
-        _, R, rho, _ = _geometry(Q[k], a, c, s)
-        Jv, Jw, Jr, _, _, _, _ = _velocity_maps(R, rho, c, s)
+        _, R, rho, _ = pose(vec(Q[k]), geo)
+        Jv, Jw, Jr = velocity_maps(legs(R, rho, geo))
         _store_cols(J[k, 0:3], Jv)
         _store_cols(J[k, 3:6], Jw)
         _store_cols(J[k, 6:9], Jr)
     return J
 
 
-@njit(**_JIT)
-def batch_jacobian_rate(Q, DQ, a, cth, sth):
+@njit(**JIT)
+def batch_jacobian_rate(Q, DQ, geometry):
+    """``Jd`` (N, 9, 3): the time derivative of :func:`batch_jacobian` along ``DQ``, 1/s."""
+    geo = geometry_of(geometry)
     n = Q.shape[0]
-    c, s = _vec(cth), _vec(sth)
     Jd = np.empty((n, 9, 3))
     for k in range(n):
-        _, R, rho, _ = _geometry(Q[k], a, c, s)
-        _, Jw, Jr, K1inv, K2inv, e, t = _velocity_maps(R, rho, c, s)
-        Jdv, Jdw, Jdr = _rate_maps(_vec(DQ[k]), rho, Jw, Jr, R, e, t, K1inv, K2inv)
+        _, R, rho, _ = pose(vec(Q[k]), geo)
+        lg = legs(R, rho, geo)
+        _, Jw, Jr = velocity_maps(lg)
+        Jdv, Jdw, Jdr = rate_maps(vec(DQ[k]), Jw, Jr, lg)
         _store_cols(Jd[k, 0:3], Jdv)
         _store_cols(Jd[k, 3:6], Jdw)
         _store_cols(Jd[k, 6:9], Jdr)
     return Jd
 
 
-@njit(**_JIT)
-def batch_model(Q, DQ, a, cth, sth, inertia, masses):
+@njit(**JIT)
+def batch_model(Q, DQ, geometry, bodies):
+    """``M`` (N, 3, 3) kg, ``C`` (N, 3, 3) kg/s and ``G`` (N, 3) N; ``bodies`` (N, 7) or (1, 7)."""
+    geo = geometry_of(geometry)
     n = Q.shape[0]
     M = np.empty((n, 3, 3))
     C = np.empty((n, 3, 3))
     G = np.empty((n, 3))
-    c, s, I, ms = _vec(cth), _vec(sth), _rows(inertia), _vec(masses)
     for k in range(n):
-        Mk, Ck, Gk, _, _, _, _ = _model(_vec(Q[k]), _vec(DQ[k]), a, c, s, I, ms)
+        Mk, Ck, Gk, _, _, _, _ = model(vec(Q[k]), vec(DQ[k]), geo, body_of(bodies, k))
         _store_rows(M[k], Mk)
         _store_rows(C[k], Ck)
         for i in range(3):
@@ -508,56 +679,30 @@ def batch_model(Q, DQ, a, cth, sth, inertia, masses):
     return M, C, G
 
 
-@njit(**_JIT)
-def batch_bias_force(Q, DQ, a, cth, sth, inertia, masses):
+@njit(**JIT)
+def batch_bias_force(Q, DQ, geometry, bodies):
+    """``M`` (N, 3, 3) kg and ``h = C dq + G`` (N, 3) N from the acceleration analysis."""
+    geo = geometry_of(geometry)
     n = Q.shape[0]
     M = np.empty((n, 3, 3))
     h = np.empty((n, 3))
-    c, s, I, ms = _vec(cth), _vec(sth), _rows(inertia), _vec(masses)
     for k in range(n):
-        Mk, hk = _bias(_vec(Q[k]), _vec(DQ[k]), a, c, s, I, ms)
+        Mk, hk = bias(vec(Q[k]), vec(DQ[k]), geo, body_of(bodies, k))
         _store_rows(M[k], Mk)
         for i in range(3):
             h[k, i] = hk[i]
     return M, h
 
 
-@njit(**_JIT)
-def _step_sample(k, Q, DQ, TAU, M0, C0, G0, step, substeps, a, h, cth, sth, inertia, masses, limits,
-                 Qn, DQn, M, C, G, tip, ok):
-    """:func:`batch_step` for sample ``k``: reads row ``k`` of the inputs, writes row ``k``
-    of the outputs."""
-    c, s, I, ms = _vec(cth), _vec(sth), _rows(inertia), _vec(masses)
-    q = _vec(Q[k])
-    dq = _vec(DQ[k])
-    tau = _vec(TAU[k])
-    ddq0 = _solve3(_rows(M0[k]), _sub(_sub(tau, _mv(_rows(C0[k]), dq)), _vec(G0[k])))
-    for sub in range(substeps):
-        if sub > 0:
-            ddq0 = _acc(q, dq, tau, a, c, s, I, ms)
-        q, dq = _rk4(q, dq, tau, ddq0, step, a, c, s, I, ms)
-    Mk, Ck, Gk, P, R, rho, cosines = _model(q, dq, a, c, s, I, ms)
-    n = R[2]
-    for i in range(3):
-        Qn[k, i] = q[i]
-        DQn[k, i] = dq[i]
-        G[k, i] = Gk[i]
-        tip[k, i] = P[i] - h * n[i]
-    _store_rows(M[k], Mk)
-    _store_rows(C[k], Ck)
-    ok[k] = (_in_workspace(q, rho, cosines, limits) and _finite(dq)
-             and _finite(Mk[0]) and _finite(Mk[1]) and _finite(Mk[2])
-             and _finite(Ck[0]) and _finite(Ck[1]) and _finite(Ck[2]) and _finite(Gk))
-
-
-@njit(**_JIT)
-def batch_step(Q, DQ, TAU, M0, C0, G0, dt, substeps, a, h, cth, sth, inertia, masses, limits):
-    """Advance every sample by ``substeps`` RK4 steps of ``dt / substeps``.
+@njit(**JIT)
+def batch_step(Q, DQ, TAU, M0, C0, G0, dt, substeps, geometry, bodies, limits):
+    """Advance every sample by ``substeps`` RK4 steps of ``dt / substeps`` (s) under forces ``TAU`` (N).
 
     ``M0, C0, G0`` are the exact model at the start (reused for the first stage).
-    Returns the new state, the exact model and the tool tip there, and whether the new
-    state is finite and inside the workspace (``limits`` as in :func:`workspace_ok`).
+    Returns the new ``Q, DQ``, the exact ``M, C, G`` and the tool tip (N, 3) there, and
+    ``ok`` (N,): whether the new state is finite and inside the workspace.
     """
+    geo, lim = geometry_of(geometry), limits_of(limits)
     n = Q.shape[0]
     Qn = np.empty((n, 3))
     DQn = np.empty((n, 3))
@@ -566,8 +711,20 @@ def batch_step(Q, DQ, TAU, M0, C0, G0, dt, substeps, a, h, cth, sth, inertia, ma
     G = np.empty((n, 3))
     tip = np.empty((n, 3))
     ok = np.empty(n, dtype=np.bool_)
-    step = dt / substeps
     for k in range(n):
-        _step_sample(k, Q, DQ, TAU, M0, C0, G0, step, substeps, a, h, cth, sth, inertia, masses, limits,
-                     Qn, DQn, M, C, G, tip, ok)
+        body = body_of(bodies, k)
+        q, dq, tau = vec(Q[k]), vec(DQ[k]), vec(TAU[k])
+        ddq0 = solve3(rows(M0[k]), sub(sub(tau, mv(rows(C0[k]), dq)), vec(G0[k])))
+        q, dq = integrate(q, dq, tau, ddq0, dt, substeps, geo, body)
+        Mk, Ck, Gk, P, R, rho, cosines = model(q, dq, geo, body)
+        tk = tool_tip(P, R, geo)
+        for i in range(3):
+            Qn[k, i] = q[i]
+            DQn[k, i] = dq[i]
+            G[k, i] = Gk[i]
+            tip[k, i] = tk[i]
+        _store_rows(M[k], Mk)
+        _store_rows(C[k], Ck)
+        ok[k] = (in_workspace(q, rho, cosines, lim) and finite(dq) and finite(Mk[0]) and finite(Mk[1])
+                 and finite(Mk[2]) and finite(Ck[0]) and finite(Ck[1]) and finite(Ck[2]) and finite(Gk))
     return Qn, DQn, M, C, G, tip, ok

@@ -7,15 +7,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 
 from psp3_gym.params import RobotParams
 from psp3_gym.references import HarmonicReference
-from psp3_gym.simulation import OBS_SIZE, BatchSimulation
-
-
-def _single(info: dict) -> dict:
-    """Row 0 of every array in a batched info dict (nested dicts included)."""
-    return {k: _single(v) if isinstance(v, dict) else v[0] for k, v in info.items()}
+from psp3_gym.simulation import OBS_SIZE, BatchSimulation, check_actions
 
 
 class PSP3Env(gym.Env):
@@ -23,13 +19,17 @@ class PSP3Env(gym.Env):
     ## Description
     A 3-PSP parallel robot (three vertical prismatic actuators, spherical joints and a
     star-shaped moving platform sliding through them) must move its tool tip along a
-    reference path. The plant is the exact natural-orthogonal-complement model of
-    ``DESIGN.md`` (integrated with RK4); model-based controllers are only given a noisy
-    copy of its matrices, ``info["model"]``, per the paper's Eq. 17.
+    reference path. The plant is integrated with RK4 from the closed-form
+    natural-orthogonal-complement model of ``docs/design.md``. Controllers are told the
+    *nominal* model (``robot_params``): the references come from it, and model-based
+    controllers are given its matrices with the paper's Eq. 17 noise, ``info["model"]``.
+    The plant is the nominal model unless ``plant_params``, ``payload`` or
+    ``model_error`` make it differ (structural uncertainty).
 
     ## Action Space
     ``Box(-force_limit, force_limit, (3,), float64)``: the actuator forces in N.
-    Actions outside the bounds are clipped; non-finite entries are replaced by 0.
+    Actions outside the bounds are clipped; non-finite entries are replaced by 0; an
+    action that is not a real array of shape (3,) raises ``ValueError``.
 
     ## Observation Space
     ``Box(-inf, inf, (15,), float64)``:
@@ -43,9 +43,11 @@ class PSP3Env(gym.Env):
     | 12-14 | reference joint accelerations ``ddq_ref`` | m/s^2 |
 
     ## Info
-    ``model``: dict of the noisy ``M`` (3x3, kg), ``C`` (3x3, kg/s), ``G`` (3, N) at the
-    observed state, redrawn every step from the env's ``np_random`` — the only model a
-    controller may use. ``tip``, ``tip_ref`` (m), ``tip_error`` (m), ``time`` (s); after a
+    ``model``: dict of the noisy nominal ``M`` (3x3, kg), ``C`` (3x3, kg/s), ``G`` (3, N)
+    at the observed state, redrawn every step from the env's ``np_random`` — the only
+    model a controller may use. ``tip`` (the plant's), ``tip_ref`` (m), ``tip_error`` (m),
+    ``time`` (s); ``plant``: the plant in force this episode (entries of
+    :data:`psp3_gym.simulation.PLANT_KEYS`; for analysis, never for a controller); after a
     step also ``tau`` (applied forces, N) and the reward terms ``reward_tip`` and
     ``reward_force``.
 
@@ -61,6 +63,7 @@ class PSP3Env(gym.Env):
     Terminated when the state leaves the workspace (guide strokes, arm length, the
     singularity margin) or stops being finite; then the last finite state is returned,
     never a NaN. Truncated at the end of the reference (4000 steps for the default ellipse).
+    Stepping an ended episode raises ``gymnasium.error.ResetNeeded``.
 
     ## Arguments
     - ``noise_level``: alpha of Eq. 17, in [0, 1] (default 0).
@@ -71,7 +74,11 @@ class PSP3Env(gym.Env):
     - ``substeps``: RK4 steps per control period, in [1, 1000] (default 1).
     - ``force_penalty``: weight of the force term of the reward, in [0, 1e6] (default 0.01).
     - ``initial_error``: largest initial joint displacement in m, in [0, 0.02] (default 0).
-    - ``robot_params``: a :class:`RobotParams` (default: the paper's Table A1).
+    - ``robot_params``: the nominal :class:`RobotParams` (default: the paper's Table A1).
+    - ``plant_params``: the plant's :class:`RobotParams` (default: ``robot_params``).
+    - ``payload``: a point mass at the plant's tool tip unknown to the model, kg, in [0, 1000] (default 0).
+    - ``model_error``: relative structural error ``beta`` in [0, 0.5] (default 0): at every
+      reset each mass and inertia of the plant is drawn as ``value (1 + beta r)``, ``r ~ U[-1, 1]``.
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
     """
 
@@ -80,33 +87,61 @@ class PSP3Env(gym.Env):
     def __init__(self, noise_level: float = 0.0, reference: str | HarmonicReference = "ellipse",
                  dt: float = 1e-3, force_limit: float = 500.0, substeps: int = 1, force_penalty: float = 0.01,
                  initial_error: float = 0.0, robot_params: RobotParams | None = None,
+                 plant_params: RobotParams | None = None, payload: float = 0.0, model_error: float = 0.0,
                  render_mode: str | None = None):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.sim = BatchSimulation(1, noise_level=noise_level, reference=reference, dt=dt, force_limit=force_limit,
                                    substeps=substeps, force_penalty=force_penalty, initial_error=initial_error,
-                                   robot_params=robot_params)
+                                   robot_params=robot_params, plant_params=plant_params, payload=payload,
+                                   model_error=model_error)
         self.robot = self.sim.robot
+        """The nominal model (what the controllers are told)."""
         self.render_mode = render_mode
         limit = self.sim.force_limit
         self.action_space = spaces.Box(-limit, limit, shape=(3,), dtype=np.float64)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_SIZE,), dtype=np.float64)
         self._renderer = None
+        self._ended = True  # until the first reset
+        self._plant: dict = {}
+        self._rngs: list[np.random.Generator] = []
+        self._all = np.ones(1, dtype=bool)
+        self._none = np.zeros(1, dtype=bool)
+
+    def _info(self) -> dict:
+        sim = self.sim
+        m = sim.model[0].copy()
+        step = sim.step_index[0]
+        return {"model": {"M": m[0:9].reshape(3, 3), "C": m[9:18].reshape(3, 3), "G": m[18:21]},
+                "tip": sim.tip[0].copy(), "tip_ref": sim.trajectory.tip[step].copy(),
+                "tip_error": float(sim.tip_error[0]), "time": float(sim.trajectory.t[step]), "plant": dict(self._plant)}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        self.sim.reset(self.np_random)
+        self._rngs = [self.np_random]
+        self.sim.reset(self._rngs)
+        self._plant = {k: v[0].item() if v.ndim == 1 else tuple(v[0].tolist()) for k, v in self.sim.plant_info.items()}
+        self._ended = False
         if self._renderer is not None:
             self._renderer.clear_trace()
-        return self.sim.observation()[0], _single(self.sim.info(self.np_random))
+        return self.sim.obs[0].copy(), self._info()
 
     def step(self, action):
-        reward, terminated, truncated, force_term, tip_term, tau = self.sim.step(np.asarray(action)[None])
-        info = _single(self.sim.info(self.np_random))
-        info.update(tau=tau[0], reward_tip=float(tip_term[0]), reward_force=float(force_term[0]))
+        if self._ended:
+            raise ResetNeeded("no episode is running (it has not started, or it terminated or was truncated): "
+                              "call reset() before step()")
+        sim = self.sim
+        if self._rngs[0] is not self.np_random:  # a user replaced the generator
+            self._rngs = [self.np_random]
+        sim.step(check_actions(action, None), self._rngs, self._all, self._none)
+        terminated, truncated = bool(sim.ended[0, 0]), bool(sim.ended[0, 1])
+        self._ended = terminated or truncated
+        info = self._info()
+        info["tau"] = sim.tau[0].copy()
+        info["reward_tip"], info["reward_force"] = float(sim.rewards[0, 1]), float(sim.rewards[0, 2])
         if self.render_mode == "human":
             self.render()
-        return self.sim.observation()[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+        return sim.obs[0].copy(), float(sim.rewards[0, 0]), terminated, truncated, info
 
     def render(self):
         if self.render_mode is None:
@@ -114,8 +149,8 @@ class PSP3Env(gym.Env):
             return None
         if self._renderer is None:
             from psp3_gym.rendering import Renderer
-            self._renderer = Renderer(self.robot, self.sim.trajectory.tip, human=self.render_mode == "human")
-        return self._renderer.draw(self.sim.q[0], self.sim.tip[0])
+            self._renderer = Renderer(self.sim.plant_robot, self.sim.trajectory.tip, human=self.render_mode == "human")
+        return self._renderer.draw(self.sim.state[0, 0:3], self.sim.tip[0])
 
     def close(self):
         if self._renderer is not None:

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
+
+from psp3_gym.validation import number
+
+UNCERTAIN_FIELDS = ("block_mass", "sjoint_part_mass", "star_mass", "sjoint_inertia", "star_inertia")
+"""The masses and inertias a structural model error scales, one factor each (:meth:`RobotParams.scaled`)."""
 
 
 def _diag(*values: float) -> tuple[float, float, float]:
@@ -15,7 +20,7 @@ def _diag(*values: float) -> tuple[float, float, float]:
 class RobotParams:
     """Parameters of a 3-PSP robot; the defaults are the paper's Table A1.
 
-    Geometry and masses follow ``DESIGN.md`` section 1. Inertias are principal
+    Geometry and masses follow ``docs/design.md`` ("The robot"). Inertias are principal
     moments in the star frame (star normal = z), in kg m^2. The workspace limits are
     this project's choice (the paper gives none).
 
@@ -51,30 +56,27 @@ class RobotParams:
     singularity_margin_deg: float = 15.0
 
     def __post_init__(self) -> None:
-        positive = {
-            "base_radius": self.base_radius, "block_mass": self.block_mass,
-            "sjoint_part_mass": self.sjoint_part_mass, "star_mass": self.star_mass,
-            "arm_length": self.arm_length,
-        }
-        for name, value in positive.items():
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        if not (np.isfinite(self.tool_length) and self.tool_length >= 0):
-            raise ValueError(f"tool_length must be a finite number >= 0, got {self.tool_length!r}")
-        if not (np.isfinite(self.gravity) and self.gravity >= 0):
-            raise ValueError(f"gravity must be a finite number >= 0, got {self.gravity!r}")
+        for name in ("base_radius", "block_mass", "sjoint_part_mass", "star_mass", "arm_length"):
+            object.__setattr__(self, name, number(name, getattr(self, name), 0.0, low_open=True))
+        for name in ("tool_length", "gravity"):
+            object.__setattr__(self, name, number(name, getattr(self, name), 0.0))
         for name in ("sjoint_inertia", "star_inertia"):
             values = getattr(self, name)
-            if len(values) != 3 or not all(np.isfinite(v) and v >= 0 for v in values):
-                raise ValueError(f"{name} must be three finite moments >= 0 (kg m^2), got {values!r}")
+            if len(values) != 3:
+                raise ValueError(f"{name} must be three principal moments >= 0 (kg m^2), got {values!r}")
+            object.__setattr__(self, name, tuple(number(f"{name}[{i}]", v, 0.0) for i, v in enumerate(values)))
         if len(self.column_angles_deg) != 3:
             raise ValueError(f"column_angles_deg must hold 3 angles, got {self.column_angles_deg!r}")
-        low, high = self.stroke
-        if not (np.isfinite(low) and np.isfinite(high) and low < high):
+        object.__setattr__(self, "column_angles_deg",
+                           tuple(number(f"column_angles_deg[{i}]", v) for i, v in enumerate(self.column_angles_deg)))
+        if len(self.stroke) != 2:
+            raise ValueError(f"stroke must be (low, high) in m, got {self.stroke!r}")
+        low, high = (number(f"stroke[{i}]", v) for i, v in enumerate(self.stroke))
+        if not low < high:
             raise ValueError(f"stroke must be (low, high) with low < high in m, got {self.stroke!r}")
-        if not (0.0 <= self.singularity_margin_deg < 60.0):
-            raise ValueError(
-                f"singularity_margin_deg must be in [0, 60) degrees, got {self.singularity_margin_deg!r}")
+        object.__setattr__(self, "stroke", (low, high))
+        object.__setattr__(self, "singularity_margin_deg",
+                           number("singularity_margin_deg", self.singularity_margin_deg, 0.0, 60.0, high_open=True))
 
     @property
     def leg_mass(self) -> float:
@@ -85,6 +87,19 @@ class RobotParams:
     def rotating_inertia(self) -> np.ndarray:
         """Inertia rotating with the star, in the star frame (star + 6 S-joint parts), kg m^2."""
         return np.diag(np.asarray(self.star_inertia) + 6 * np.asarray(self.sjoint_inertia))
+
+    def scaled(self, factors) -> "RobotParams":
+        """These parameters with each of :data:`UNCERTAIN_FIELDS` multiplied by its factor
+        (five positive numbers, in that order; an inertia is scaled as a whole)."""
+        factors = np.asarray(factors, dtype=np.float64)
+        if factors.shape != (len(UNCERTAIN_FIELDS),) or not np.all(np.isfinite(factors) & (factors > 0)):
+            raise ValueError(f"factors must be {len(UNCERTAIN_FIELDS)} finite numbers > 0 for "
+                             f"{', '.join(UNCERTAIN_FIELDS)}, got {factors!r}")
+        changes = {}
+        for name, f in zip(UNCERTAIN_FIELDS, factors.tolist()):
+            value = getattr(self, name)
+            changes[name] = tuple(f * v for v in value) if isinstance(value, tuple) else f * value
+        return replace(self, **changes)
 
     def to_dict(self) -> dict:
         """Plain-Python form, for JSON results."""

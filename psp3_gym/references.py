@@ -71,6 +71,8 @@ class HarmonicReference:
         dq = np.linalg.solve(Jt, pd[:, :, None])[:, :, 0]
         Jdt = robot.tip_jacobian_rate(q, dq)
         ddq = np.linalg.solve(Jt, (pdd - np.einsum("nij,nj->ni", Jdt, dq))[:, :, None])[:, :, 0]
+        for array in (t, p, q, dq, ddq):
+            array.setflags(write=False)  # shared by every episode: rows handed out must not be writable
         return JointTrajectory(t, p, q, dq, ddq)
 
 

@@ -1,4 +1,4 @@
-"""The 3-PSP parallel robot: closed-form kinematics and NOC dynamics (DESIGN.md section 1).
+"""The 3-PSP parallel robot: closed-form kinematics and NOC dynamics (``docs/design.md``, "The robot").
 
 Every method accepts one configuration (``q`` of shape ``(3,)``) or a batch
 (``(N, 3)``) and returns results with the same leading shape. Units are SI: joint
@@ -13,6 +13,7 @@ import numpy as np
 
 from psp3_gym import _kernels as K
 from psp3_gym.params import RobotParams
+from psp3_gym.validation import number
 
 
 class StepResult(NamedTuple):
@@ -50,56 +51,65 @@ def _skew(u: np.ndarray) -> np.ndarray:
     return S
 
 
+def pack_body(params: RobotParams, payload: float = 0.0) -> np.ndarray:
+    """The kernels' ``bodies`` row (1, 7) of a robot with ``params`` carrying ``payload`` kg at its tool tip."""
+    moments = np.asarray(params.star_inertia) + 6 * np.asarray(params.sjoint_inertia)
+    return K.pack_body(params.leg_mass, params.star_mass, payload, params.gravity, moments)
+
+
 class PSP3Robot:
     """Kinematic and dynamic model of a 3-PSP parallel robot.
 
     Args:
         params: physical and workspace parameters; defaults are the paper's Table A1.
+        payload: a point mass rigidly attached at the tool tip, kg (>= 0; default 0).
     """
 
-    def __init__(self, params: RobotParams | None = None):
+    def __init__(self, params: RobotParams | None = None, payload: float = 0.0):
         self.params = params if params is not None else RobotParams()
-        theta = np.deg2rad(np.asarray(self.params.column_angles_deg, dtype=np.float64))
-        self._cth, self._sth = np.cos(theta), np.sin(theta)
-        self._a = float(self.params.base_radius)
-        self._h = float(self.params.tool_length)
-        self._inertia = np.ascontiguousarray(self.params.rotating_inertia)
-        self._masses = np.array([self.params.leg_mass, self.params.star_mass, self.params.gravity])
-        low, high = self.params.stroke
-        self._limits = np.array([low, high, self.params.arm_length,
-                                 np.cos(np.deg2rad(120.0 - self.params.singularity_margin_deg))])
+        if not isinstance(self.params, RobotParams):
+            raise ValueError(f"params must be a RobotParams, got {type(self.params).__name__}")
+        self.payload = number("payload", payload, 0.0)
+        p = self.params
+        self._h = float(p.tool_length)
+        self.geometry = K.pack_geometry(p.base_radius, p.tool_length, p.column_angles_deg)
+        """Packed geometry for the kernels (:mod:`psp3_gym._kernels`)."""
+        self.body = pack_body(p, self.payload)
+        """Packed inertial parameters (1, 7) for the kernels."""
+        self.limits = K.pack_limits(p.stroke[0], p.stroke[1], p.arm_length, p.singularity_margin_deg)
+        """Packed workspace limits for the kernels."""
 
     # ------------------------------------------------------------------ kinematics
     def forward_kinematics(self, q):
         """Star centre ``P`` (m), orientation ``R`` (3x3, columns x, y, normal) and arm slides ``rho`` (m)."""
         Q, single = _batch(q, "q")
-        return _unbatch(single, *K.batch_pose(Q, self._a, self._cth, self._sth))
+        return _unbatch(single, *K.batch_pose(Q, self.geometry))
 
     def tool_tip(self, q):
         """Tool-tip position ``P - h n``, m."""
         Q, single = _batch(q, "q")
-        P, R, _ = K.batch_pose(Q, self._a, self._cth, self._sth)
+        P, R, _ = K.batch_pose(Q, self.geometry)
         return _unbatch(single, P - self._h * R[:, :, 2])
 
     def jacobian(self, q):
         """The 9x3 map from joint rates to ``[v_P (m/s); w (rad/s); rhod (m/s)]``."""
         Q, single = _batch(q, "q")
-        return _unbatch(single, K.batch_jacobian(Q, self._a, self._cth, self._sth))
+        return _unbatch(single, K.batch_jacobian(Q, self.geometry))
 
     def jacobian_rate(self, q, dq):
         """Time derivative of :meth:`jacobian` along the joint velocity ``dq``, 9x3, 1/s."""
         Q, single = _batch(q, "q")
         DQ, _ = _batch(dq, "dq")
-        return _unbatch(single, K.batch_jacobian_rate(Q, DQ, self._a, self._cth, self._sth))
+        return _unbatch(single, K.batch_jacobian_rate(Q, DQ, self.geometry))
 
     def _tip_maps(self, Q, DQ=None):
-        _, R, _ = K.batch_pose(Q, self._a, self._cth, self._sth)
+        _, R, _ = K.batch_pose(Q, self.geometry)
         n = R[:, :, 2]
-        J = K.batch_jacobian(Q, self._a, self._cth, self._sth)
+        J = K.batch_jacobian(Q, self.geometry)
         Jt = J[:, 0:3] + self._h * _skew(n) @ J[:, 3:6]
         if DQ is None:
             return Jt, None
-        Jd = K.batch_jacobian_rate(Q, DQ, self._a, self._cth, self._sth)
+        Jd = K.batch_jacobian_rate(Q, DQ, self.geometry)
         omega = np.einsum("nij,nj->ni", J[:, 3:6], DQ)
         n_dot = np.cross(omega, n)
         Jdt = Jd[:, 0:3] + self._h * (_skew(n_dot) @ J[:, 3:6] + _skew(n) @ Jd[:, 3:6])
@@ -156,21 +166,21 @@ class PSP3Robot:
     def interior_angles(self, q):
         """Interior angles of the triangle of spherical joints, degrees (120 is singular)."""
         Q, single = _batch(q, "q")
-        cos = K.batch_interior_cosines(Q, self._a, self._cth, self._sth)
+        cos = K.batch_interior_cosines(Q, self.geometry)
         return _unbatch(single, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
 
     def in_workspace(self, q):
         """True where ``q`` is finite, inside the guide strokes, within the arm length and
         at least ``singularity_margin_deg`` away from the 120-degree singularity."""
         Q, single = _batch(q, "q")
-        ok = K.batch_workspace_ok(Q, self._a, self._cth, self._sth, self._limits)
+        ok = K.batch_workspace_ok(Q, self.geometry, self.limits)
         return bool(ok[0]) if single else ok
 
     # ------------------------------------------------------------------ dynamics
     def _model(self, q, dq):
         Q, single = _batch(q, "q")
         DQ, _ = _batch(dq, "dq")
-        return single, K.batch_model(Q, DQ, self._a, self._cth, self._sth, self._inertia, self._masses)
+        return single, K.batch_model(Q, DQ, self.geometry, self.body)
 
     def dynamics(self, q, dq):
         """``(M, C, G)`` of ``tau = M ddq + C dq + G``: kg, kg/s and N."""
@@ -196,7 +206,7 @@ class PSP3Robot:
         """``C(q, dq) dq + G(q)`` from the acceleration analysis, without forming ``C``, N."""
         Q, single = _batch(q, "q")
         DQ, _ = _batch(dq, "dq")
-        _, h = K.batch_bias_force(Q, DQ, self._a, self._cth, self._sth, self._inertia, self._masses)
+        _, h = K.batch_bias_force(Q, DQ, self.geometry, self.body)
         return _unbatch(single, h)
 
     def forward_dynamics(self, q, dq, tau):
@@ -204,7 +214,7 @@ class PSP3Robot:
         Q, single = _batch(q, "q")
         DQ, _ = _batch(dq, "dq")
         TAU, _ = _batch(tau, "tau")
-        M, h = K.batch_bias_force(Q, DQ, self._a, self._cth, self._sth, self._inertia, self._masses)
+        M, h = K.batch_bias_force(Q, DQ, self.geometry, self.body)
         return _unbatch(single, np.linalg.solve(M, (TAU - h)[:, :, None])[:, :, 0])
 
     def inverse_dynamics(self, q, dq, ddq):
@@ -212,7 +222,7 @@ class PSP3Robot:
         Q, single = _batch(q, "q")
         DQ, _ = _batch(dq, "dq")
         DDQ, _ = _batch(ddq, "ddq")
-        M, h = K.batch_bias_force(Q, DQ, self._a, self._cth, self._sth, self._inertia, self._masses)
+        M, h = K.batch_bias_force(Q, DQ, self.geometry, self.body)
         return _unbatch(single, np.einsum("nij,nj->ni", M, DDQ) + h)
 
     def kinetic_energy(self, q, dq):
@@ -223,11 +233,12 @@ class PSP3Robot:
         return T[0] if single else T
 
     def potential_energy(self, q):
-        """Gravitational potential ``g (m_leg sum(q) + m_star P_z)`` (zero at z = 0), J."""
+        """Gravitational potential ``g (m_leg sum(q) + m_star P_z + payload tip_z)`` (zero at z = 0), J."""
         Q, single = _batch(q, "q")
-        P, _, _ = K.batch_pose(Q, self._a, self._cth, self._sth)
+        P, R, _ = K.batch_pose(Q, self.geometry)
         p = self.params
-        V = p.gravity * (p.leg_mass * Q.sum(axis=1) + p.star_mass * P[:, 2])
+        tip_z = P[:, 2] - self._h * R[:, 2, 2]
+        V = p.gravity * (p.leg_mass * Q.sum(axis=1) + p.star_mass * P[:, 2] + self.payload * tip_z)
         return V[0] if single else V
 
     # ------------------------------------------------------------------ simulation
@@ -242,11 +253,10 @@ class PSP3Robot:
         DQ, _ = _batch(dq, "dq")
         TAU, _ = _batch(tau, "tau")
         if start_model is None:
-            start_model = K.batch_model(Q, DQ, self._a, self._cth, self._sth, self._inertia, self._masses)
+            start_model = K.batch_model(Q, DQ, self.geometry, self.body)
         M0, C0, G0 = start_model
         M0 = np.ascontiguousarray(M0, dtype=np.float64).reshape(-1, 3, 3)
         C0 = np.ascontiguousarray(C0, dtype=np.float64).reshape(-1, 3, 3)
         G0 = np.ascontiguousarray(G0, dtype=np.float64).reshape(-1, 3)
-        out = K.batch_step(Q, DQ, TAU, M0, C0, G0, float(dt), int(substeps), self._a, self._h, self._cth,
-                           self._sth, self._inertia, self._masses, self._limits)
+        out = K.batch_step(Q, DQ, TAU, M0, C0, G0, float(dt), int(substeps), self.geometry, self.body, self.limits)
         return StepResult(*_unbatch(single, *out))

@@ -1,31 +1,44 @@
 """The PSP3 tracking task for N robots at once: the engine behind both environments.
 
 :class:`PSP3Env` runs it with ``N = 1``, :class:`PSP3VectorEnv` with ``N = num_envs``;
-every step is one batched, compiled model evaluation whatever ``N`` is.
+every step is one compiled call (:func:`psp3_gym._task.advance`) whatever ``N`` is.
+
+Two robots take part (``docs/design.md``, "Structural uncertainty"):
+
+- the **nominal model** (``robot_params``): what every controller is told. The
+  references are computed with it, and ``info["model"]`` is its ``M, C, G`` at the
+  observed state with Eq. 17 noise;
+- the **plant** (``plant_params``, ``payload``, ``model_error``): what is integrated. By
+  default it is the nominal model. With ``model_error = beta > 0`` each episode draws
+  its own plant: each of the masses and inertias in :data:`UNCERTAIN_FIELDS` is the
+  plant's value times ``1 + beta r``, ``r ~ U[-1, 1]``. ``info["plant"]`` reports it
+  (for analysis; a controller must not use it).
+
+Randomness comes from one generator per copy, in this order: at a reset the plant draw
+(5 values, if ``beta > 0``), then the initial joint error (3, if ``initial_error > 0``);
+at every reset and step the Eq. 17 draw (21, if ``noise_level > 0``). A copy seeded
+``s`` therefore replays a single env seeded ``s`` bit for bit.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
-from psp3_gym.noise import perturb_model
-from psp3_gym.params import RobotParams
+from psp3_gym import _task
+from psp3_gym._rng import Generators
+from psp3_gym.params import UNCERTAIN_FIELDS, RobotParams
 from psp3_gym.references import HarmonicReference, make_reference
-from psp3_gym.robot import PSP3Robot
+from psp3_gym.robot import PSP3Robot, pack_body
+from psp3_gym.validation import integer, number
 
 OBS_SIZE = 15
 """Observation layout: ``q[0:3], dq[3:6], q_ref[6:9], dq_ref[9:12], ddq_ref[12:15]``."""
 
-
-def _check_range(name: str, value, low: float, high: float, *, low_open: bool = False) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number in {'(' if low_open else '['}{low}, {high}], got {value!r}") from None
-    below = value <= low if low_open else value < low
-    if not np.isfinite(value) or below or value > high:
-        raise ValueError(f"{name} must be in {'(' if low_open else '['}{low}, {high}], got {value!r}")
-    return value
+PLANT_KEYS = ("block_mass", "sjoint_part_mass", "star_mass", "sjoint_inertia", "star_inertia", "payload", "factors")
+"""Entries of ``info["plant"]``: the plant's masses (kg) and inertias (kg m^2), its tool-tip
+payload (kg) and the factors ``1 + beta r`` of :data:`UNCERTAIN_FIELDS` drawn for the episode."""
 
 
 class BatchSimulation:
@@ -34,85 +47,139 @@ class BatchSimulation:
     def __init__(self, num_envs: int = 1, *, noise_level: float = 0.0,
                  reference: str | HarmonicReference = "ellipse", dt: float = 1e-3, force_limit: float = 500.0,
                  substeps: int = 1, force_penalty: float = 0.01, initial_error: float = 0.0,
-                 robot_params: RobotParams | None = None):
-        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        self.num_envs = int(num_envs)
-        self.noise_level = _check_range("noise_level", noise_level, 0.0, 1.0)
-        self.dt = _check_range("dt", dt, 0.0, 0.1, low_open=True)
-        self.force_limit = _check_range("force_limit", force_limit, 0.0, 1e6, low_open=True)
-        if not isinstance(substeps, (int, np.integer)) or not 1 <= substeps <= 1000:
-            raise ValueError(f"substeps must be an integer in [1, 1000], got {substeps!r}")
-        self.substeps = int(substeps)
-        self.force_penalty = _check_range("force_penalty", force_penalty, 0.0, 1e6)
-        self.initial_error = _check_range("initial_error", initial_error, 0.0, 0.02)
+                 robot_params: RobotParams | None = None, plant_params: RobotParams | None = None,
+                 payload: float = 0.0, model_error: float = 0.0):
+        self.num_envs = integer("num_envs", num_envs, 1)
+        self.noise_level = number("noise_level", noise_level, 0.0, 1.0)
+        self.dt = number("dt", dt, 0.0, 0.1, low_open=True)
+        self.force_limit = number("force_limit", force_limit, 0.0, 1e6, low_open=True)
+        self.substeps = integer("substeps", substeps, 1, 1000)
+        self.force_penalty = number("force_penalty", force_penalty, 0.0, 1e6)
+        self.initial_error = number("initial_error", initial_error, 0.0, 0.02)
+        self.payload = number("payload", payload, 0.0, 1e3)
+        self.model_error = number("model_error", model_error, 0.0, 0.5)
+        for name, params in (("robot_params", robot_params), ("plant_params", plant_params)):
+            if params is not None and not isinstance(params, RobotParams):
+                raise ValueError(f"{name} must be a RobotParams (or None), got {type(params).__name__}")
         self.robot = PSP3Robot(robot_params)
+        """The nominal model: what the controllers are told."""
+        self.plant_robot = PSP3Robot(plant_params if plant_params is not None else self.robot.params, self.payload)
+        """The plant before any per-episode draw (its geometry and limits hold for every copy)."""
         self.reference = make_reference(reference, self.robot)
         self.trajectory = self.reference.joint_trajectory(self.robot, self.dt)
         self.max_steps = len(self.trajectory.t) - 1
-        n = self.num_envs
-        self.q = np.zeros((n, 3))
-        self.dq = np.zeros((n, 3))
-        self.step_index = np.zeros(n, dtype=np.int64)
-        self.M, self.C, self.G = np.zeros((n, 3, 3)), np.zeros((n, 3, 3)), np.zeros((n, 3))
-        self.tip = np.zeros((n, 3))
-
-    def reset(self, rng: np.random.Generator, mask: np.ndarray | None = None) -> None:
-        """Put the episodes selected by ``mask`` (all by default) on the start of the reference,
-        each joint displaced by ``U[-initial_error, initial_error]`` m."""
-        idx = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
-        if idx.size == 0:
-            return
         traj = self.trajectory
-        q = np.repeat(traj.q[:1], idx.size, axis=0)
-        if self.initial_error > 0:
-            q = q + rng.uniform(-self.initial_error, self.initial_error, size=q.shape)
-        dq = np.repeat(traj.dq[:1], idx.size, axis=0)
-        self.q[idx], self.dq[idx] = q, dq
-        self.step_index[idx] = 0
-        self.M[idx], self.C[idx], self.G[idx] = self.robot.dynamics(q, dq)
-        self.tip[idx] = self.robot.tool_tip(q)
+        self._reference = np.ascontiguousarray(np.hstack([traj.tip, traj.q, traj.dq, traj.ddq]))
+        self._start = np.concatenate([traj.q[0], traj.dq[0]])
+        self._task = np.array([self.dt, self.force_limit, self.force_penalty, self.noise_level])
+        n = self.num_envs
+        self.state = np.zeros((n, 6))
+        """Plant state per copy: ``q`` (m), ``dq`` (m/s)."""
+        self.plant_model = np.zeros((n, _task.MODEL_SIZE))
+        self.tip = np.zeros((n, 3))
+        """The plant's tool tip per copy, m."""
+        self.step_index = np.zeros(n, dtype=np.int64)
+        self.factors = np.ones((n, len(UNCERTAIN_FIELDS)))
+        """Per copy, the factors of :data:`UNCERTAIN_FIELDS` drawn for its episode."""
+        self.bodies = np.repeat(self.plant_robot.body, n, axis=0)
+        self._values = _plant_values(self.plant_robot.params)
+        self.mismatch = self._differs()
+        self._generators: Generators | None = None
+        self._starts = np.zeros((n, 6))
+        self.obs = np.zeros((n, OBS_SIZE))
+        """The last observation per copy (layout of :data:`OBS_SIZE`)."""
+        self.model = np.zeros((n, _task.MODEL_SIZE))
+        """The last noisy nominal model per copy (layout of :data:`psp3_gym._task.MODEL_SIZE`)."""
+        self.tau = np.zeros((n, 3))
+        self.rewards = np.zeros((n, 3))
+        self.tip_error = np.zeros(n)
+        self.ended = np.zeros((n, 2), dtype=bool)
+        self.plant_info = self._plant_info()
 
-    def observation(self) -> np.ndarray:
-        """(N, 15) observations (layout in :data:`OBS_SIZE`)."""
-        traj, k = self.trajectory, self.step_index
-        return np.concatenate([self.q, self.dq, traj.q[k], traj.dq[k], traj.ddq[k]], axis=1)
+    def _differs(self) -> bool:
+        """Whether any copy's plant differs from the nominal model."""
+        return not (np.array_equal(self.plant_robot.geometry, self.robot.geometry)
+                    and bool(np.all(self.bodies == self.robot.body)))
 
-    def info(self, rng: np.random.Generator) -> dict:
-        """Noisy model (Eq. 17, drawn from ``rng``) at the current state, and the tip error."""
-        M, C, G = perturb_model(self.M, self.C, self.G, self.noise_level, rng)
-        tip_ref = self.trajectory.tip[self.step_index]
-        return {
-            "model": {"M": M, "C": C, "G": G},
-            "tip": self.tip.copy(),
-            "tip_ref": tip_ref,
-            "tip_error": np.linalg.norm(self.tip - tip_ref, axis=1),
-            "time": self.trajectory.t[self.step_index],
-        }
+    def _plant_info(self) -> dict:
+        values = self._values * np.repeat(self.factors, [1, 1, 1, 3, 3], axis=1)
+        info = {"block_mass": values[:, 0], "sjoint_part_mass": values[:, 1], "star_mass": values[:, 2],
+                "sjoint_inertia": values[:, 3:6], "star_inertia": values[:, 6:9],
+                "payload": np.full(self.num_envs, self.payload), "factors": self.factors.copy()}
+        for value in info.values():
+            value.setflags(write=False)
+        return info
 
-    def step(self, action: np.ndarray, active: np.ndarray | None = None):
-        """Apply forces ``action`` (N, 3), clipped to the force limit, for one control period.
+    def _advance(self, actions, rngs: Sequence[np.random.Generator], active: np.ndarray, restart: np.ndarray):
+        if restart.any():
+            self._draw_restarts(rngs, restart)
+        if self._generators is None or not self._generators.same(rngs):
+            self._generators = Generators(rngs)
+        plant = self.plant_robot
+        _task.advance(self.state, self.plant_model, self.tip, self.step_index, actions, active, restart, self._starts,
+                      plant.geometry, self.bodies, plant.limits, self.robot.geometry, self.robot.body, self.mismatch,
+                      self._reference, self._task, self.substeps, self._generators.addresses, self.obs, self.model, self.tau,
+                      self.rewards, self.tip_error, self.ended)
 
-        ``active`` selects the episodes that move (all by default). Returns
-        ``(reward, terminated, truncated, force_term, tip_term, tau)`` for every episode.
-        """
-        tau = np.asarray(action, dtype=np.float64).reshape(self.num_envs, 3)
-        tau = np.clip(np.where(np.isfinite(tau), tau, 0.0), -self.force_limit, self.force_limit)
-        res = self.robot.step(self.q, self.dq, tau, self.dt, self.substeps, (self.M, self.C, self.G))
-        stepping = np.ones(self.num_envs, dtype=bool) if active is None else np.asarray(active, dtype=bool)
-        if res.ok.all() and stepping.all():
-            self.q, self.dq, self.M, self.C, self.G, self.tip = res.q, res.dq, res.M, res.C, res.G, res.tip
-        else:
-            finite = (np.isfinite(res.q).all(axis=1) & np.isfinite(res.dq).all(axis=1)
-                      & np.isfinite(res.M).all(axis=(1, 2)) & np.isfinite(res.C).all(axis=(1, 2)))
-            update = stepping & finite  # a non-finite state is not taken: the last finite one stays
-            self.q[update], self.dq[update] = res.q[update], res.dq[update]
-            self.M[update], self.C[update], self.G[update] = res.M[update], res.C[update], res.G[update]
-            self.tip[update] = res.tip[update]
-        self.step_index[stepping] += 1
-        tip_error = np.linalg.norm(self.tip - self.trajectory.tip[self.step_index], axis=1)
-        tip_term = -tip_error / 1e-3
-        force_term = -self.force_penalty * np.sum((tau / self.force_limit) ** 2, axis=1)
-        terminated = stepping & ~res.ok
-        truncated = stepping & (self.step_index >= self.max_steps) & ~terminated
-        return tip_term + force_term, terminated, truncated, force_term, tip_term, tau
+    def _draw_restarts(self, rngs: Sequence[np.random.Generator], restart: np.ndarray) -> None:
+        """The reset draws of the ``restart`` copies: plant factors, then the initial joint error."""
+        for k in np.flatnonzero(restart):
+            rng = rngs[k]
+            if self.model_error > 0:
+                self.factors[k] = 1.0 + self.model_error * rng.uniform(-1.0, 1.0, len(UNCERTAIN_FIELDS))
+            self._starts[k] = self._start
+            if self.initial_error > 0:
+                self._starts[k, 0:3] = self._start[0:3] + rng.uniform(-self.initial_error, self.initial_error, 3)
+        if self.model_error > 0:
+            self.bodies[restart] = pack_body_rows(self.plant_robot.params, self.factors[restart], self.payload)
+            self.mismatch = self._differs()
+            self.plant_info = self._plant_info()
+
+    def reset(self, rngs: Sequence[np.random.Generator], mask: np.ndarray | None = None) -> None:
+        """Put the copies selected by ``mask`` (all by default) on the start of the reference,
+        each with its own plant draw and initial joint error (``rngs[k]`` for copy ``k``)."""
+        restart = np.ones(self.num_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        self._advance(self.tau, rngs, np.zeros(self.num_envs, dtype=bool), restart)
+
+    def step(self, actions: np.ndarray, rngs: Sequence[np.random.Generator], active: np.ndarray,
+             restart: np.ndarray) -> None:
+        """Apply forces ``actions`` (N, 3) (:func:`check_actions`) for one control period to the
+        ``active`` copies and restart the ``restart`` copies (two disjoint (N,) bool masks).
+        Results are in :attr:`obs`, :attr:`model`, :attr:`tau`, :attr:`rewards`,
+        :attr:`tip_error` and :attr:`ended` (the rows of the other copies keep their values)."""
+        self._advance(actions, rngs, active, restart)
+
+    def info(self, index: np.ndarray | slice = slice(None)) -> dict:
+        """The info of the copies ``index`` (all by default), each entry with a leading copy axis:
+        the noisy ``model``, ``tip``, ``tip_ref``, ``tip_error``, ``time`` and ``plant``."""
+        m = self.model[index].copy()
+        lead = m.shape[:-1]
+        steps = self.step_index[index]
+        return {"model": {"M": m[..., 0:9].reshape(lead + (3, 3)), "C": m[..., 9:18].reshape(lead + (3, 3)),
+                          "G": m[..., 18:21].copy()},
+                "tip": self.tip[index].copy(), "tip_ref": self.trajectory.tip[steps].copy(),
+                "tip_error": self.tip_error[index].copy(), "time": self.trajectory.t[steps],
+                "plant": {k: v[index].copy() for k, v in self.plant_info.items()}}
+
+
+def check_actions(actions, num_envs: int | None) -> np.ndarray:
+    """``actions`` as a C-contiguous float64 (N, 3) array of forces (N); ``num_envs`` None means
+    one action of shape (3,). ValueError unless they are real numbers of that shape."""
+    shape = (3,) if num_envs is None else (num_envs, 3)
+    array = np.asarray(actions)
+    if array.shape != shape or array.dtype.kind not in "fiu":
+        raise ValueError(f"actions must be real forces (N) of shape {shape}, got "
+                         f"{array.dtype} of shape {array.shape}" if num_envs is not None else
+                         f"action must be real forces (N) of shape (3,), got {array.dtype} of shape {array.shape}")
+    return np.ascontiguousarray(array, dtype=np.float64).reshape(-1, 3)
+
+
+def _plant_values(params: RobotParams) -> np.ndarray:
+    """(1, 9): block, S-joint part and star masses, S-joint and star inertias of ``params``."""
+    return np.array([[params.block_mass, params.sjoint_part_mass, params.star_mass, *params.sjoint_inertia,
+                      *params.star_inertia]])
+
+
+def pack_body_rows(params: RobotParams, factors: np.ndarray, payload: float) -> np.ndarray:
+    """Kernel ``bodies`` rows (K, 7) of ``params`` with :data:`UNCERTAIN_FIELDS` scaled by ``factors`` (K, 5)."""
+    return np.concatenate([pack_body(params.scaled(f), payload) for f in factors])

@@ -6,33 +6,56 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
+from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from psp3_gym.params import RobotParams
 from psp3_gym.references import HarmonicReference
-from psp3_gym.simulation import OBS_SIZE, BatchSimulation
+from psp3_gym.simulation import OBS_SIZE, BatchSimulation, check_actions
+
+
+def copy_seeds(seed: int | list[int | None] | None, num_envs: int) -> list[int | None]:
+    """Per-copy seeds as Gymnasium's ``SyncVectorEnv`` gives them: ``seed + i`` for an int,
+    the list itself for a list of ``num_envs`` seeds, all None for None."""
+    if seed is None:
+        return [None] * num_envs
+    if isinstance(seed, (list, tuple)):
+        if len(seed) != num_envs:
+            raise ValueError(f"seed must be an int, None or a list of num_envs={num_envs} seeds, "
+                             f"got a list of {len(seed)}")
+        return list(seed)
+    return [seed + i for i in range(num_envs)]
 
 
 class PSP3VectorEnv(VectorEnv):
-    """``num_envs`` copies of :class:`~psp3_gym.env.PSP3Env` advanced by one batched model
-    evaluation per step. Arguments, spaces, rewards and episode ends are those of
-    :class:`~psp3_gym.env.PSP3Env`; every info entry gains a leading ``num_envs`` axis.
-    Episodes auto-reset on the step after they end (``AutoresetMode.NEXT_STEP``): that step
-    returns the reset observation with reward 0. No rendering.
+    """``num_envs`` copies of :class:`~psp3_gym.env.PSP3Env` advanced by one compiled call per step.
+
+    Arguments, spaces, rewards and episode ends are those of :class:`~psp3_gym.env.PSP3Env`;
+    every info entry gains a leading ``num_envs`` axis. Each copy has its own random
+    generator: after ``reset(seed=s)`` copy ``i`` replays a ``PSP3Env`` reset with seed
+    ``s + i`` bit for bit (as Gymnasium's ``SyncVectorEnv``), and with ``model_error > 0``
+    every copy draws its own plant. A list of ``num_envs`` seeds seeds the copies one by
+    one. Episodes auto-reset on the step after they end (``AutoresetMode.NEXT_STEP``):
+    that step returns the reset observation with reward 0. No rendering.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, noise_level: float = 0.0, reference: str | HarmonicReference = "ellipse",
                  dt: float = 1e-3, force_limit: float = 500.0, substeps: int = 1, force_penalty: float = 0.01,
-                 initial_error: float = 0.0, robot_params: RobotParams | None = None, render_mode: str | None = None):
+                 initial_error: float = 0.0, robot_params: RobotParams | None = None,
+                 plant_params: RobotParams | None = None, payload: float = 0.0, model_error: float = 0.0,
+                 render_mode: str | None = None):
         if render_mode is not None:
             raise ValueError(f"render_mode must be None for the vector env, got {render_mode!r}")
         self.sim = BatchSimulation(num_envs, noise_level=noise_level, reference=reference, dt=dt,
                                    force_limit=force_limit, substeps=substeps, force_penalty=force_penalty,
-                                   initial_error=initial_error, robot_params=robot_params)
+                                   initial_error=initial_error, robot_params=robot_params,
+                                   plant_params=plant_params, payload=payload, model_error=model_error)
         self.robot = self.sim.robot
+        """The nominal model (what the controllers are told)."""
         self.num_envs = self.sim.num_envs
         self.render_mode = None
         limit = self.sim.force_limit
@@ -40,21 +63,30 @@ class PSP3VectorEnv(VectorEnv):
         self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_SIZE,), dtype=np.float64)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.copy_rngs: tuple[np.random.Generator | None, ...] = (None,) * self.num_envs
+        """The random generator of every copy (None before the first reset)."""
         self._done = np.zeros(self.num_envs, dtype=bool)
+        self._started = False
 
-    def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
-        self.sim.reset(self.np_random)
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        rngs = list(self.copy_rngs)
+        for i, s in enumerate(copy_seeds(seed, self.num_envs)):
+            if s is not None or rngs[i] is None:
+                rngs[i], _ = seeding.np_random(s)
+        self.copy_rngs = tuple(rngs)
+        self.sim.reset(self.copy_rngs)
         self._done[:] = False
-        return self.sim.observation(), self.sim.info(self.np_random)
+        self._started = True
+        return self.sim.obs.copy(), self.sim.info()
 
     def step(self, actions):
-        reward, terminated, truncated, force_term, tip_term, tau = self.sim.step(actions, active=~self._done)
-        restart = self._done.copy()
-        self.sim.reset(self.np_random, restart)
-        for array in (reward, force_term, tip_term):
-            array[restart] = 0.0
+        if not self._started:
+            raise ResetNeeded("call reset() before step()")
+        sim = self.sim
+        restart = self._done
+        sim.step(check_actions(actions, self.num_envs), self.copy_rngs, ~restart, restart)
+        terminated, truncated = sim.ended[:, 0].copy(), sim.ended[:, 1].copy()
         self._done = terminated | truncated
-        info = self.sim.info(self.np_random)
-        info.update(tau=tau, reward_tip=tip_term, reward_force=force_term)
-        return self.sim.observation(), reward, terminated, truncated, info
+        info = sim.info()
+        info.update(tau=sim.tau.copy(), reward_tip=sim.rewards[:, 1].copy(), reward_force=sim.rewards[:, 2].copy())
+        return sim.obs.copy(), sim.rewards[:, 0].copy(), terminated, truncated, info

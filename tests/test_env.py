@@ -87,17 +87,17 @@ def test_same_seed_same_episode_bit_for_bit():
 
 def test_noise_bounds_and_statistics():
     alpha = 0.25
-    env = PSP3Env(noise_level=alpha, reference=SHORT)
-    env.reset(seed=3)
+    env = PSP3Env(noise_level=alpha, reference=dataclasses.replace(SHORT, duration=0.2))
+    obs, info = env.reset(seed=3)
     ratios = []
-    for _ in range(40):
-        M, C, G = env.sim.M[0], env.sim.C[0], env.sim.G[0]
-        model = env.sim.info(env.np_random)["model"]
+    for _ in range(150):
+        M, C, G = env.robot.dynamics(obs[0:3], obs[3:6])
+        model = info["model"]
         exact = np.concatenate([M.ravel(), C.ravel(), G])
-        noisy = np.concatenate([model["M"][0].ravel(), model["C"][0].ravel(), model["G"][0]])
+        noisy = np.concatenate([model["M"].ravel(), model["C"].ravel(), model["G"]])
         keep = np.abs(exact) > 1e-9
         ratios.append((noisy[keep] / exact[keep] - 1) / alpha)
-        env.step(np.full(3, 87.0))
+        obs, _, _, _, info = env.step(np.full(3, 87.0))
     r = np.concatenate(ratios)
     assert r.min() >= -1 and r.max() <= 1
     assert abs(r.mean()) < 4 * np.sqrt(1 / 3 / r.size)  # U[-1, 1]: mean 0, variance 1/3
@@ -138,6 +138,37 @@ def test_leaving_the_workspace_terminates_with_finite_observation():
     assert terminated and not env.robot.in_workspace(obs[0:3])
 
 
+def test_stepping_an_ended_episode_asks_for_reset():
+    env = PSP3Env(reference=SHORT)
+    with pytest.raises(gym.error.ResetNeeded, match=r"call reset\(\) before step\(\)"):
+        env.step(np.zeros(3))  # never reset
+    env.reset(seed=0)
+    for _ in range(50):
+        *_, truncated, _ = env.step(np.full(3, 87.0))
+    assert truncated
+    with pytest.raises(gym.error.ResetNeeded, match="terminated or was truncated"):
+        env.step(np.zeros(3))
+    env = PSP3Env(reference=dataclasses.replace(SHORT, duration=0.5))
+    env.reset(seed=0)
+    for _ in range(500):
+        _, _, terminated, _, _ = env.step(np.array([500.0, -500.0, 500.0]))
+        if terminated:
+            break
+    assert terminated
+    with pytest.raises(gym.error.ResetNeeded):
+        env.step(np.zeros(3))
+
+
+@pytest.mark.parametrize("action", [np.zeros(2), np.zeros(4), np.zeros((3, 1)), 87, None,
+                                    np.array([1 + 1j, 0, 0]), np.array([True, False, True]), "87"])
+def test_malformed_actions_are_rejected_naming_the_shape(action):
+    env = PSP3Env(reference=SHORT)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must be real forces \(N\) of shape \(3,\)"):
+        env.step(action)
+    env.step([87, 87, 87])  # a list of ints is a real action
+
+
 def test_non_finite_actions_do_not_crash():
     env = PSP3Env(reference=SHORT)
     env.reset(seed=0)
@@ -147,15 +178,23 @@ def test_non_finite_actions_do_not_crash():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    ({"noise_level": 1.5}, r"noise_level must be in \[0.0, 1.0\]"),
-    ({"noise_level": "high"}, "noise_level must be a number"),
-    ({"dt": 0.0}, r"dt must be in \(0.0, 0.1\]"),
+    ({"noise_level": 1.5}, r"noise_level must be a finite number in \[0, 1\], got 1.5"),
+    ({"noise_level": "high"}, r"noise_level must be a real number in \[0, 1\]"),
+    ({"noise_level": True}, r"noise_level must be a real number in \[0, 1\], got True"),
+    ({"dt": 0.0}, r"dt must be a finite number in \(0, 0.1\]"),
     ({"dt": 0.003}, "dt must divide the reference duration"),
-    ({"force_limit": -1}, "force_limit must be in"),
+    ({"force_limit": -1}, r"force_limit must be a finite number in \(0, 1e\+06\]"),
     ({"substeps": 0}, r"substeps must be an integer in \[1, 1000\]"),
-    ({"initial_error": 0.5}, r"initial_error must be in \[0.0, 0.02\]"),
+    ({"substeps": 2.0}, r"substeps must be an integer in \[1, 1000\]"),
+    ({"initial_error": 0.5}, r"initial_error must be a finite number in \[0, 0.02\]"),
     ({"reference": "circle"}, "reference must be"),
     ({"render_mode": "ascii"}, "render_mode must be None or one of"),
+    ({"payload": -0.1}, r"payload must be a finite number in \[0, 1000\]"),
+    ({"payload": np.nan}, r"payload must be a finite number in \[0, 1000\]"),
+    ({"model_error": 0.6}, r"model_error must be a finite number in \[0, 0.5\]"),
+    ({"model_error": -0.01}, r"model_error must be a finite number in \[0, 0.5\]"),
+    ({"plant_params": {"block_mass": 8.0}}, "plant_params must be a RobotParams"),
+    ({"robot_params": "paper"}, "robot_params must be a RobotParams"),
 ])
 def test_bad_arguments_are_named(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -172,37 +211,62 @@ def test_rgb_array_rendering():
     env.close()
 
 
-def test_vector_env_matches_single_envs_and_autoresets():
-    n = 3
-    venv = gym.make_vec("PSP3-v0", num_envs=n, vectorization_mode="vector_entry_point", reference=SHORT)
+def single_episode(seed, actions, **kwargs):
+    """Observations, rewards, noisy models, plants and ends of a PSP3Env episode (then one reset)."""
+    env = PSP3Env(reference=SHORT, **kwargs)
+    obs, info = env.reset(seed=seed)
+    rows = [(obs, 0.0, info["model"]["M"], info["model"]["G"], info["plant"]["factors"], False, False)]
+    for a in actions:
+        obs, reward, terminated, truncated, info = env.step(a)
+        rows.append((obs, reward, info["model"]["M"], info["model"]["G"], info["plant"]["factors"],
+                     terminated, truncated))
+        if terminated or truncated:
+            obs, info = env.reset()
+            rows.append((obs, 0.0, info["model"]["M"], info["model"]["G"], info["plant"]["factors"], False, False))
+            break
+    return rows
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"noise_level": 0.3, "initial_error": 0.002, "model_error": 0.2}])
+def test_vector_copy_i_replays_the_single_env_seeded_s_plus_i(kwargs):
+    n, seed = 3, 40
+    venv = gym.make_vec("PSP3-v0", num_envs=n, vectorization_mode="vector_entry_point", reference=SHORT, **kwargs)
     assert isinstance(venv.unwrapped, psp3_gym.PSP3VectorEnv)
-    single = PSP3Env(reference=SHORT)
     actions = np.random.default_rng(1).uniform(0, 150, size=(50, n, 3))
-    obs_v, _ = venv.reset(seed=0)
-    singles = []
-    for i in range(n):
-        obs, _ = single.reset(seed=0)
-        traj = [obs]
-        for a in actions[:, i]:
-            traj.append(single.step(a)[0])
-        singles.append(np.array(traj))
-    trajectories = [obs_v]
-    for k in range(50):
-        obs_v, reward, terminated, truncated, info = venv.step(actions[k])
-        trajectories.append(obs_v)
+    obs, info = venv.reset(seed=seed)
+    rows = [(obs, np.zeros(n), info["model"]["M"], info["model"]["G"], info["plant"]["factors"],
+             np.zeros(n, bool), np.zeros(n, bool))]
+    for k in range(51):  # the 51st step is the autoreset
+        obs, reward, terminated, truncated, info = venv.step(actions[k % 50])
+        rows.append((obs, reward, info["model"]["M"], info["model"]["G"], info["plant"]["factors"],
+                     terminated, truncated))
         assert info["model"]["M"].shape == (n, 3, 3) and info["tip_error"].shape == (n,)
-    vec = np.array(trajectories)
     for i in range(n):
-        np.testing.assert_allclose(vec[:, i], singles[i], rtol=0, atol=1e-15)
-    assert truncated.all()
-    obs_v, reward, terminated, truncated, _ = venv.step(actions[0])  # next-step autoreset
-    np.testing.assert_array_equal(obs_v, np.repeat(singles[0][:1], n, axis=0))
-    np.testing.assert_array_equal(reward, 0.0)
-    assert not truncated.any()
+        single = single_episode(seed + i, actions[:, i], **kwargs)
+        assert len(single) == len(rows) == 52
+        for vector_row, single_row in zip(rows, single):
+            for v, s in zip(vector_row, single_row):
+                np.testing.assert_array_equal(v[i], s)  # bit for bit, noise and plant draws included
+
+
+def test_vector_env_takes_a_list_of_seeds():
+    venv = psp3_gym.PSP3VectorEnv(num_envs=2, noise_level=0.2, reference=SHORT)
+    obs_list, info_list = venv.reset(seed=[7, 3])
+    _, info_int = venv.reset(seed=7)
+    np.testing.assert_array_equal(info_list["model"]["M"][0], info_int["model"]["M"][0])
+    single = PSP3Env(noise_level=0.2, reference=SHORT)
+    _, info3 = single.reset(seed=3)
+    np.testing.assert_array_equal(info_list["model"]["M"][1], info3["model"]["M"])
+    with pytest.raises(ValueError, match="a list of num_envs=2 seeds, got a list of 3"):
+        venv.reset(seed=[1, 2, 3])
+    with pytest.raises(ValueError, match=r"actions must be real forces \(N\) of shape \(2, 3\)"):
+        venv.step(np.zeros(3))
 
 
 def test_vector_env_noise_differs_between_copies():
     venv = psp3_gym.PSP3VectorEnv(num_envs=4, noise_level=0.2, reference=SHORT)
+    with pytest.raises(gym.error.ResetNeeded, match=r"call reset\(\) before step\(\)"):
+        venv.step(np.zeros((4, 3)))
     _, info = venv.reset(seed=0)
     M = info["model"]["M"]
     assert not np.allclose(M[0], M[1])

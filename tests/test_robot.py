@@ -1,4 +1,5 @@
-"""The model properties of DESIGN.md section 1, checked against finite differences and energy."""
+"""The model properties of docs/design.md ("The robot"), checked against finite differences and energy,
+with and without a payload at the tool tip."""
 
 import numpy as np
 import pytest
@@ -10,6 +11,8 @@ from psp3_gym.robot import PSP3Robot
 from tests.conftest import random_states
 
 EPS = 1e-6  # finite-difference step, m (or m/s)
+ROBOTS = (PSP3Robot(), PSP3Robot(payload=1.5))
+"""The nominal robot, and the same robot carrying 1.5 kg at its tool tip."""
 
 q_strategy = st.tuples(*[st.floats(0.25, 0.35)] * 3).map(np.array)
 dq_strategy = st.tuples(*[st.floats(-0.3, 0.3)] * 3).map(np.array)
@@ -103,10 +106,10 @@ def test_mass_matrix_symmetric_positive_definite(robot):
 @settings(max_examples=30, deadline=None)
 @given(q=q_strategy, dq=dq_strategy)
 def test_md_minus_2c_is_skew_symmetric(q, dq):
-    robot = PSP3Robot()
-    Md = central_difference(robot.mass_matrix, q, dq)
-    N = Md - 2 * robot.coriolis_matrix(q, dq)
-    np.testing.assert_allclose(N + N.T, 0, atol=1e-7)
+    for robot in ROBOTS:
+        Md = central_difference(robot.mass_matrix, q, dq)
+        N = Md - 2 * robot.coriolis_matrix(q, dq)
+        np.testing.assert_allclose(N + N.T, 0, atol=1e-7)
 
 
 def test_md_minus_2c_is_not_trivially_zero(robot):
@@ -118,32 +121,34 @@ def test_md_minus_2c_is_not_trivially_zero(robot):
 @settings(max_examples=30, deadline=None)
 @given(q=q_strategy, dq=dq_strategy)
 def test_coriolis_times_velocity_is_the_bias_of_the_acceleration_analysis(q, dq):
-    robot = PSP3Robot()
-    M, C, G = robot.dynamics(q, dq)
-    np.testing.assert_allclose(C @ dq + G, robot.bias_force(q, dq), rtol=1e-12, atol=1e-10)
+    for robot in ROBOTS:
+        M, C, G = robot.dynamics(q, dq)
+        np.testing.assert_allclose(C @ dq + G, robot.bias_force(q, dq), rtol=1e-12, atol=1e-10)
 
 
 @settings(max_examples=30, deadline=None)
 @given(q=q_strategy)
 def test_gravity_is_the_gradient_of_the_potential(q):
-    robot = PSP3Robot()
-    grad = np.array([central_difference(robot.potential_energy, q, e) for e in np.eye(3)])
-    np.testing.assert_allclose(robot.gravity(q), grad, rtol=1e-8)
+    for robot in ROBOTS:
+        grad = np.array([central_difference(robot.potential_energy, q, e) for e in np.eye(3)])
+        np.testing.assert_allclose(robot.gravity(q), grad, rtol=1e-8)
 
 
 @settings(max_examples=30, deadline=None)
 @given(q=q_strategy, dq=dq_strategy)
 def test_kinetic_energy_is_the_sum_over_bodies(q, dq):
-    robot = PSP3Robot()
-    p = robot.params
-    v = central_difference(lambda x: robot.forward_kinematics(x)[0], q, dq)
-    w = angular_velocity(robot, q, dq)
-    R = robot.forward_kinematics(q)[1]
-    bodies = (0.5 * p.leg_mass * dq @ dq + 0.5 * p.star_mass * v @ v
-              + 0.5 * w @ R @ p.rotating_inertia @ R.T @ w)
-    assert robot.kinetic_energy(q, dq) == pytest.approx(bodies, rel=1e-7)
+    for robot in ROBOTS:
+        p = robot.params
+        v = central_difference(lambda x: robot.forward_kinematics(x)[0], q, dq)
+        w = angular_velocity(robot, q, dq)
+        R = robot.forward_kinematics(q)[1]
+        v_tip = central_difference(robot.tool_tip, q, dq)
+        bodies = (0.5 * p.leg_mass * dq @ dq + 0.5 * p.star_mass * v @ v
+                  + 0.5 * w @ R @ p.rotating_inertia @ R.T @ w + 0.5 * robot.payload * v_tip @ v_tip)
+        assert robot.kinetic_energy(q, dq) == pytest.approx(bodies, rel=1e-7)
 
 
+@pytest.mark.parametrize("robot", ROBOTS, ids=["no payload", "payload"])
 def test_energy_is_conserved_in_free_motion(robot):
     q, dq = np.array([0.30, 0.33, 0.28]), np.array([0.2, -0.3, 0.1])
     energy0 = robot.kinetic_energy(q, dq) + robot.potential_energy(q)
@@ -152,6 +157,19 @@ def test_energy_is_conserved_in_free_motion(robot):
     energy1 = robot.kinetic_energy(q, dq) + robot.potential_energy(q)
     assert abs(energy1 - energy0) / abs(energy0) < 1e-8
     assert np.ptp(q) > 0.01  # the legs really moved relative to each other
+
+
+def test_payload_adds_its_weight_and_inertia_through_the_tip_jacobian():
+    q, dq = random_states(20, seed=8)
+    m, bare, loaded = 1.5, PSP3Robot(), PSP3Robot(payload=1.5)
+    Jt = bare.tip_jacobian(q)  # numpy path: J_v + h [n]x J_w
+    G_tip = np.einsum("nji,j->ni", Jt, [0.0, 0.0, m * bare.params.gravity])  # J_tip^T [0, 0, m g]
+    np.testing.assert_allclose(loaded.gravity(q) - bare.gravity(q), G_tip, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(loaded.mass_matrix(q) - bare.mass_matrix(q),
+                               m * np.einsum("nki,nkj->nij", Jt, Jt), rtol=1e-12, atol=1e-12)
+    Jdt = bare.tip_jacobian_rate(q, dq)
+    np.testing.assert_allclose(loaded.coriolis_matrix(q, dq) - bare.coriolis_matrix(q, dq),
+                               m * np.einsum("nki,nkj->nij", Jt, Jdt), rtol=1e-10, atol=1e-12)
 
 
 def test_forward_and_inverse_dynamics_are_inverse(robot):
@@ -206,9 +224,10 @@ def test_workspace_limits(robot):
 
 @pytest.mark.parametrize("field, value, match", [
     ("base_radius", -1.0, "base_radius must be a finite number > 0"),
+    ("block_mass", True, "block_mass must be a real number > 0"),
     ("stroke", (0.5, 0.1), "stroke must be"),
-    ("star_inertia", (1.0, -1.0, 1.0), "star_inertia must be three finite moments"),
-    ("singularity_margin_deg", 75.0, r"singularity_margin_deg must be in \[0, 60\)"),
+    ("star_inertia", (1.0, -1.0, 1.0), r"star_inertia\[1\] must be a finite number >= 0"),
+    ("singularity_margin_deg", 75.0, r"singularity_margin_deg must be a finite number in \[0, 60\)"),
 ])
 def test_bad_parameters_are_named(field, value, match):
     with pytest.raises(ValueError, match=match):
@@ -218,6 +237,25 @@ def test_bad_parameters_are_named(field, value, match):
 def test_bad_shapes_are_named(robot):
     with pytest.raises(ValueError, match=r"q must have shape \(3,\) or \(N, 3\)"):
         robot.mass_matrix(np.zeros(4))
+
+
+def test_bad_payload_and_params_are_named():
+    for payload in (-1.0, np.nan, np.inf, True):
+        with pytest.raises(ValueError, match="payload must be a"):
+            PSP3Robot(payload=payload)
+    with pytest.raises(ValueError, match="params must be a RobotParams"):
+        PSP3Robot({"block_mass": 7.0})
+
+
+def test_scaled_params_multiply_each_uncertain_field():
+    p = RobotParams().scaled([1.1, 0.9, 1.2, 0.8, 1.05])
+    assert p.block_mass == pytest.approx(7.175 * 1.1) and p.sjoint_part_mass == pytest.approx(0.357 * 0.9)
+    assert p.star_mass == pytest.approx(1.758 * 1.2)
+    np.testing.assert_allclose(p.sjoint_inertia, np.array(RobotParams().sjoint_inertia) * 0.8)
+    np.testing.assert_allclose(p.star_inertia, np.array(RobotParams().star_inertia) * 1.05)
+    assert p.base_radius == RobotParams().base_radius
+    with pytest.raises(ValueError, match="factors must be 5 finite numbers > 0"):
+        RobotParams().scaled([1.0, 1.0, -1.0, 1.0, 1.0])
 
 
 def test_parameters_change_the_model():

@@ -1,0 +1,56 @@
+"""Golden values: release 0.1.0's numbers, reproduced by today's kernels and controllers.
+
+``tests/data/golden_v0_1_0.npz`` was recorded with release 0.1.0 (commit 0cd8aa5) by
+exactly the loops below: a ``PSP3Env(noise_level=0.25, initial_error=0.002)`` episode
+from ``reset(seed=7)``, 400 steps of the zoo's CTC on ``info["model"]`` plus a uniform
++-20 N disturbance from ``default_rng(3)``; and the torques and torque intervals of the
+four fuzzy controllers (T1/IT2, ``max``/``mean`` rules, fitted at 25 % training noise,
+seed 0) on every 10th observation of that episode.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import controllers
+from controllers.rule_learning import UnreachedRulesWarning
+from psp3_gym.env import PSP3Env
+
+GOLDEN = np.load(Path(__file__).parent / "data" / "golden_v0_1_0.npz")
+RTOL = 1e-12
+
+
+def assert_close(actual, expected):
+    np.testing.assert_allclose(actual, expected, rtol=RTOL, atol=RTOL * np.abs(expected).max())
+
+
+def test_seeded_episode_reproduces_release_0_1_0():
+    env = PSP3Env(noise_level=0.25, initial_error=0.002)
+    ctc = controllers.make("ctc")
+    rng = np.random.default_rng(3)
+    obs, info = env.reset(seed=7)
+    assert_close(obs, GOLDEN["episode_obs"][0])
+    assert_close(info["model"]["M"], GOLDEN["episode_M"][0])
+    for i in range(1, 401):
+        action = ctc.predict(obs, model=info["model"])[0] + rng.uniform(-20, 20, 3)
+        obs, reward, terminated, truncated, info = env.step(action)
+        assert_close(obs, GOLDEN["episode_obs"][i])
+        assert_close(reward, GOLDEN["episode_reward"][i])
+        for key in ("M", "C", "G"):
+            assert_close(info["model"][key], GOLDEN[f"episode_{key}"][i])
+        for key in ("tip", "tip_ref", "tip_error", "time", "tau", "reward_tip", "reward_force"):
+            assert_close(info[key], GOLDEN[f"episode_{key}"][i])
+        assert (terminated, truncated) == (GOLDEN["episode_terminated"][i], GOLDEN["episode_truncated"][i])
+
+
+@pytest.mark.parametrize("name", ["t1-fctc", "it2-fctc"])
+@pytest.mark.parametrize("method", ["max", "mean"])
+def test_fuzzy_torques_reproduce_release_0_1_0(name, method):
+    ctrl = controllers.make(name, method=method)
+    with pytest.warns(UnreachedRulesWarning):
+        ctrl.fit(training_noise=0.25, seed=0)
+    tau, _ = ctrl.predict(GOLDEN["fuzzy_observations"])
+    assert_close(tau, GOLDEN[f"{name}_{method}_tau"])
+    assert_close(ctrl.torque_interval[0], GOLDEN[f"{name}_{method}_lower"])
+    assert_close(ctrl.torque_interval[1], GOLDEN[f"{name}_{method}_upper"])
