@@ -1,10 +1,12 @@
 """A zoo of controllers for ``PSP3-v0`` behind one ``predict`` interface.
 
-``controllers.make("it2-fctc")`` builds one by name; see :mod:`controllers.registry`.
+``controllers.make("it2-fctc")`` builds one by name, ``controllers.register(name, entry_point=...)``
+adds one; see :mod:`controllers.registry`.
 """
 
 from controllers.base import Controller, split_observation
 from controllers.classic import CTCController, PDController
-from controllers.registry import available, make
+from controllers.registry import ControllerSpec, available, make, register, spec
 
-__all__ = ["Controller", "split_observation", "PDController", "CTCController", "available", "make"]
+__all__ = ["Controller", "ControllerSpec", "split_observation", "PDController", "CTCController", "available", "make",
+           "register", "spec"]

@@ -76,12 +76,14 @@ class FuzzyCTC(Controller):
     """
 
     uses_model = False
+    requires_fit = True
+    methods = ("max", "mean")
 
     def __init__(self, type2: bool = True, kp: float = 100.0, kd: float = 10.0, n_sets: int = 2,
                  blur_fraction: float = 0.1, spread_factor: float = 1.0, method: str = "max",
                  uncertainty_threshold: float | None = None):
-        if method not in ("max", "mean"):
-            raise ValueError(f"method must be 'max' or 'mean', got {method!r}")
+        if method not in self.methods:
+            raise ValueError(f"method must be one of {', '.join(map(repr, self.methods))}, got {method!r}")
         if not isinstance(n_sets, (int, np.integer)) or n_sets < 1:
             raise ValueError(f"n_sets must be an integer >= 1, got {n_sets!r}")
         self.type2 = bool(type2)

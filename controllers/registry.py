@@ -1,54 +1,117 @@
-"""Build any controller of the zoo by name."""
+"""The controller registry, in the style of Gymnasium's ``register`` / ``make``.
+
+A controller is registered under a name with an entry point, ``"package.module:Attribute"``
+(a class or any callable returning a :class:`~controllers.base.Controller`), resolved
+only when it is made, and default keyword arguments::
+
+    controllers.register("mine", entry_point="my_package.control:MyController", gain=2.0)
+    ctrl = controllers.make("mine", gain=3.0)   # MyController(gain=3.0)
+
+A name ending in ``":"`` registers a prefix loader: ``make("rl:results/rl/sac")``
+calls the ``"rl:"`` entry point with the rest of the name (``"results/rl/sac"``).
+"""
 
 from __future__ import annotations
 
-from typing import Callable
+import difflib
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
 
 from controllers.base import Controller
 
 
-def _pd(**kw):
-    from controllers.classic import PDController
-    return PDController(**kw)
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A registered controller: ``name``, ``entry_point`` (``"module:attr"`` or a callable) and
+    default keyword arguments ``kwargs``."""
+
+    name: str
+    entry_point: str | Callable[..., Controller]
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def is_prefix(self) -> bool:
+        """Whether this is a prefix loader (its name ends with ``":"``)."""
+        return self.name.endswith(":")
+
+    def load(self) -> Callable[..., Controller]:
+        """The entry point, imported if given as ``"module:attr[.attr]"``."""
+        if callable(self.entry_point):
+            return self.entry_point
+        module_name, sep, attribute = self.entry_point.partition(":")
+        if not sep or not module_name or not attribute:
+            raise ValueError(f"entry point of {self.name!r} must be 'package.module:Attribute', "
+                             f"got {self.entry_point!r}")
+        target: Any = importlib.import_module(module_name)
+        for part in attribute.split("."):
+            target = getattr(target, part)
+        return target
 
 
-def _ctc(**kw):
-    from controllers.classic import CTCController
-    return CTCController(**kw)
+_SPECS: dict[str, ControllerSpec] = {}
 
 
-def _t1(**kw):
-    from controllers.fuzzy_ctc import FuzzyCTC
-    return FuzzyCTC(type2=False, **kw)
-
-
-def _it2(**kw):
-    from controllers.fuzzy_ctc import FuzzyCTC
-    return FuzzyCTC(type2=True, **kw)
-
-
-CONTROLLERS: dict[str, Callable[..., Controller]] = {"pd": _pd, "ctc": _ctc, "t1-fctc": _t1, "it2-fctc": _it2}
-"""Controller factories by registry name."""
-
-RL_PREFIX = "rl:"
+def register(name: str, entry_point: str | Callable[..., Controller], **kwargs) -> None:
+    """Register ``entry_point`` (``"module:Class"`` or a callable) as ``name``, with default
+    constructor arguments ``kwargs``; a name ending in ``":"`` registers a prefix loader
+    (called with the rest of the name and no other argument). Registering a name again
+    replaces it."""
+    if not isinstance(name, str) or not name or name.startswith(":"):
+        raise ValueError(f"name must be a non-empty string, got {name!r}")
+    if not (callable(entry_point) or isinstance(entry_point, str)):
+        raise ValueError(f"entry_point must be 'package.module:Attribute' or a callable, got {entry_point!r}")
+    spec = ControllerSpec(name, entry_point, dict(kwargs))
+    if spec.is_prefix and kwargs:
+        raise ValueError(f"prefix loader {name!r} takes no default arguments, got {sorted(kwargs)}")
+    _SPECS[name] = spec
 
 
 def available() -> list[str]:
-    """Registry names, plus the ``rl:PATH`` form for a trained Stable-Baselines3 model."""
-    return list(CONTROLLERS) + [RL_PREFIX + "PATH"]
+    """Registered names; a prefix loader is listed as ``"<prefix>PATH"``."""
+    return [name + "PATH" if spec.is_prefix else name for name, spec in _SPECS.items()]
+
+
+def spec(name: str) -> ControllerSpec:
+    """The registration that makes ``name`` (a plain name, or a prefix loader's prefix).
+
+    Raises:
+        ValueError: for an unknown name, listing the registered ones and the closest matches.
+    """
+    if isinstance(name, str):
+        if name in _SPECS and not _SPECS[name].is_prefix:
+            return _SPECS[name]
+        for prefix, candidate in _SPECS.items():
+            if candidate.is_prefix and name.startswith(prefix) and len(name) > len(prefix):
+                return candidate
+    close = difflib.get_close_matches(str(name), [n for n, s in _SPECS.items() if not s.is_prefix], n=3)
+    hint = f" (did you mean {' or '.join(map(repr, close))}?)" if close else ""
+    raise ValueError(f"unknown controller {name!r}{hint}; registered: {', '.join(available())}")
 
 
 def make(name: str, **params) -> Controller:
-    """The controller registered as ``name`` built with ``params`` (its constructor's arguments).
+    """The controller registered as ``name``, built with its defaults updated by ``params``.
 
-    ``rl:PATH`` loads a model trained by ``psp3-train`` from ``PATH``.
+    ``rl:PATH`` (a prefix loader) loads the model trained by ``psp3-train`` at ``PATH``.
     """
-    if isinstance(name, str) and name.startswith(RL_PREFIX):
+    registered = spec(name)
+    factory = registered.load()
+    if registered.is_prefix:
         if params:
-            raise ValueError(f"{RL_PREFIX}PATH takes no parameters (its settings are saved with the model), "
+            raise ValueError(f"{registered.name}PATH takes no parameters (its settings are saved with the model), "
                              f"got {sorted(params)}")
-        from controllers.rl.agent import RLController
-        return RLController.load(name[len(RL_PREFIX):])
-    if name not in CONTROLLERS:
-        raise ValueError(f"unknown controller {name!r}; valid names are {', '.join(available())}")
-    return CONTROLLERS[name](**params)
+        controller = factory(name[len(registered.name):])
+    else:
+        controller = factory(**{**registered.kwargs, **params})
+    if not isinstance(controller, Controller):
+        raise TypeError(f"the entry point of {registered.name!r} returned a {type(controller).__name__}, "
+                        f"not a controllers.Controller")
+    return controller
+
+
+register("pd", "controllers.classic:PDController")
+register("ctc", "controllers.classic:CTCController")
+register("t1-fctc", "controllers.fuzzy_ctc:FuzzyCTC", type2=False)
+register("it2-fctc", "controllers.fuzzy_ctc:FuzzyCTC", type2=True)
+register("rl:", "controllers.rl.agent:RLController.load")

@@ -14,7 +14,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import controllers
-from controllers.registry import CONTROLLERS, RL_PREFIX
 from evaluate.experiments import EXPERIMENTS, Settings, run
 from psp3_gym.references import make_reference
 
@@ -39,18 +38,13 @@ def _items(text: str) -> list[str]:
 
 def controller_list(text: str) -> tuple[str, ...]:
     """Registry names (or ``rl:PATH`` with a loadable model file), comma-separated."""
-    valid = ", ".join(controllers.available())
     names = _items(text)
     for name in names:
-        if name.startswith(RL_PREFIX):
-            try:
-                controllers.make(name)
-            except Exception as exc:
-                raise argparse.ArgumentTypeError(
-                    f"cannot load {name!r} ({exc}); rl:PATH needs a model file written by psp3-train; "
-                    f"valid names are {valid}") from None
-        elif name not in CONTROLLERS:
-            raise argparse.ArgumentTypeError(f"unknown controller {name!r}; valid names are {valid}")
+        try:
+            if controllers.spec(name).is_prefix:
+                controllers.make(name)  # load it now: a bad model file is a bad argument
+        except Exception as exc:
+            raise argparse.ArgumentTypeError(f"cannot use controller {name!r}: {exc}") from None
     return tuple(dict.fromkeys(names))
 
 

@@ -136,10 +136,9 @@ def execute(spec: RunSpec, out: Path, trace: bool = False) -> dict:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            if spec.controller in FUZZY:
+            ctrl = controllers.make(spec.controller, **({"method": spec.method} if spec.method else {}))
+            if ctrl.requires_fit:
                 ctrl, record["model"] = fuzzy_controller(spec, out)
-            else:
-                ctrl = controllers.make(spec.controller)
             env = PSP3Env(noise_level=spec.noise, reference=spec.make_reference())
             episode = run_episode(env, ctrl, spec.seed)
             record.update(summarize(episode), steps=len(episode.tip_error), terminated=episode.terminated,

@@ -58,14 +58,75 @@ def observations():
 
 
 def test_registry_builds_every_name_and_rejects_unknown():
-    assert set(controllers.available()) >= {"pd", "ctc", "t1-fctc", "it2-fctc"}
+    assert set(controllers.available()) >= {"pd", "ctc", "t1-fctc", "it2-fctc", "rl:PATH"}
     for name in ("pd", "ctc", "t1-fctc", "it2-fctc"):
         assert controllers.make(name).name == name
     assert controllers.make("pd", kp=5.0).kp == 5.0
-    with pytest.raises(ValueError, match="unknown controller 'lqr'; valid names are pd, ctc, t1-fctc, it2-fctc"):
+    assert controllers.make("t1-fctc").type2 is False and controllers.make("it2-fctc").type2 is True
+    with pytest.raises(ValueError, match=r"unknown controller 'it2-fcts' \(did you mean 'it2-fctc'"):
+        controllers.make("it2-fcts")
+    with pytest.raises(ValueError, match=r"unknown controller 'lqr'; registered: pd, ctc, t1-fctc, it2-fctc"):
         controllers.make("lqr")
     with pytest.raises(ValueError, match="rl:PATH takes no parameters"):
         controllers.make("rl:some/folder", kp=1.0)
+
+
+class _Gain(controllers.Controller):
+    """A test controller: tau = gain * (q_ref - q)."""
+
+    name = "gain"
+
+    def __init__(self, gain=1.0):
+        self.gain = gain
+
+    def _act(self, observation, model):
+        obs = np.asarray(observation)
+        return self.gain * (obs[..., 6:9] - obs[..., 0:3])
+
+    def config(self):
+        return {"name": self.name, "gain": self.gain}
+
+
+def test_users_register_their_own_controllers_by_entry_point():
+    try:
+        controllers.register("test-gain", entry_point="tests.test_controllers:_Gain", gain=2.0)
+        assert "test-gain" in controllers.available()
+        obs = np.zeros(15)
+        obs[6:9] = 1.0
+        np.testing.assert_array_equal(controllers.make("test-gain").predict(obs)[0], [2.0, 2.0, 2.0])
+        assert controllers.make("test-gain", gain=5.0).gain == 5.0  # defaults are overridable
+        controllers.register("test-callable", entry_point=lambda: _Gain(3.0))
+        assert controllers.make("test-callable").gain == 3.0
+        controllers.register("test-bad", entry_point="builtins:dict")
+        with pytest.raises(TypeError, match="returned a dict, not a controllers.Controller"):
+            controllers.make("test-bad")
+        with pytest.raises(ValueError, match="must be 'package.module:Attribute'"):
+            controllers.register("test-worse", entry_point="no_colon")
+            controllers.make("test-worse")
+    finally:
+        for name in ("test-gain", "test-callable", "test-bad", "test-worse"):
+            controllers.registry._SPECS.pop(name, None)
+
+
+def test_controllers_declare_what_they_need():
+    pd, ctc, t1 = controllers.make("pd"), controllers.make("ctc"), controllers.make("t1-fctc")
+    assert (pd.uses_model, pd.requires_fit, pd.methods) == (False, False, ())
+    assert (ctc.uses_model, ctc.requires_fit) == (True, False)
+    assert (t1.uses_model, t1.requires_fit, t1.methods) == (False, True, ("max", "mean"))
+    assert pd.fit() is None
+    with pytest.raises(NotImplementedError, match="nothing to save"):
+        pd.save("x.npz")
+
+
+def test_importing_the_registry_pulls_in_no_controller_module():
+    import subprocess
+    import sys
+
+    code = ("import sys, controllers.registry; "
+            "print(sorted(m for m in sys.modules if m.startswith('controllers.') and m not in "
+            "('controllers.registry', 'controllers.base', 'controllers.classic')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"  # fuzzy and rl modules load only when made
 
 
 def test_pd_and_ctc_laws_by_hand():

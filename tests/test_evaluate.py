@@ -348,8 +348,8 @@ def test_all_writes_every_file(tmp_path):
 
 
 BAD_ARGUMENTS = [
-    (["table2", "--controllers", "pd,lqr"], "valid names are pd, ctc, t1-fctc, it2-fctc"),
-    (["table2", "--controllers", "rl:/nonexistent/model.zip"], "cannot load 'rl:/nonexistent/model.zip'"),
+    (["table2", "--controllers", "pd,lqr"], "unknown controller 'lqr'; registered: pd, ctc, t1-fctc, it2-fctc"),
+    (["table2", "--controllers", "rl:/nonexistent/model.zip"], "cannot use controller 'rl:/nonexistent/model.zip': no RL model at"),
     (["sweep", "--noise", "0,1.5"], "numbers in [0, 1]"),
     (["table2", "--noise", "low"], "numbers in [0, 1]"),
     (["table2", "--methods", "max,median"], "max and/or mean"),

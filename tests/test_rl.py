@@ -156,7 +156,7 @@ def test_make_env_stack():
     ({"reference": "circle"}, "reference must be one of"),
     ({"control_period": 0.0025}, "control_period must be a multiple"),
     ({"duration": 0.0005}, "duration must be a multiple"),
-    ({"residual": "lqr"}, "residual must be one of pd, ctc"),
+    ({"residual": "lqr"}, "residual must be a registered controller name"),
     ({"action_scale": -1}, "action_scale"),
     ({"seed": -1}, "seed"),
 ])

@@ -10,7 +10,7 @@ import numpy as np
 
 import controllers
 from controllers.base import Controller
-from controllers.registry import CONTROLLERS
+from controllers.registry import spec
 from controllers.rl.wrappers import (ForceAction, ForceMap, HoldAction, StepTimer, TerminationPenalty,
                                      TrackingFeatures)
 from psp3_gym.env import PSP3Env
@@ -27,9 +27,6 @@ FORCE_LIMIT = 500.0
 
 RESIDUAL_SCALE = 100.0
 """Default force of a unit learned action on top of a base controller, N."""
-
-FUZZY_BASES = ("t1-fctc", "it2-fctc")
-"""Base controllers that are fitted (at the training noise level) before training."""
 
 
 def _number(name: str, value, low: float, high: float, *, low_open: bool = False) -> float:
@@ -98,8 +95,13 @@ class TrainSettings:
         set_("control_period", _number("control_period", self.control_period, ENV_DT, 0.1))
         if abs(self.hold * ENV_DT - self.control_period) > 1e-9:
             raise ValueError(f"control_period must be a multiple of the env's {ENV_DT:g} s, got {self.control_period!r}")
-        if self.residual is not None and self.residual not in CONTROLLERS:
-            raise ValueError(f"residual must be one of {', '.join(CONTROLLERS)} (or None), got {self.residual!r}")
+        if self.residual is not None:
+            try:
+                if spec(self.residual).is_prefix:
+                    raise ValueError("a prefix loader")
+            except ValueError as exc:
+                raise ValueError(f"residual must be a registered controller name (or None), got {self.residual!r} "
+                                 f"({exc})") from None
         if self.action_scale is not None:
             set_("action_scale", _number("action_scale", self.action_scale, 0.0, FORCE_LIMIT, low_open=True))
         set_("termination_penalty", _number("termination_penalty", self.termination_penalty, 0.0, 1e9))
@@ -152,7 +154,7 @@ def make_base(settings: TrainSettings) -> Controller | None:
     if settings.residual is None:
         return None
     base = controllers.make(settings.residual)
-    if settings.residual in FUZZY_BASES:
+    if base.requires_fit:
         base.fit(reference=settings.make_reference(), training_noise=settings.noise, seed=settings.seed)
     return base
 

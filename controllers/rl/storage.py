@@ -19,10 +19,9 @@ from typing import Any
 
 import controllers
 from controllers.base import Controller
-from controllers.fuzzy_ctc import FuzzyCTC
 from controllers.rl import require_sb3
 from controllers.rl.hyperparams import Hyperparams
-from controllers.rl.settings import FUZZY_BASES, TrainSettings, algorithm_class
+from controllers.rl.settings import TrainSettings, algorithm_class
 
 FORMAT = "psp3-rl-1"
 MODEL_FILE = "model.zip"
@@ -66,7 +65,7 @@ def save_agent(folder: str | Path, model, normalizer, settings: TrainSettings, h
     model.save(folder / MODEL_FILE)
     if normalizer is not None:
         normalizer.save(folder / NORMALIZE_FILE)
-    if isinstance(base, FuzzyCTC):
+    if base is not None and base.requires_fit:
         base.save(folder / BASE_FILE)
     record = {"format": FORMAT, "settings": settings.to_dict(), "hyperparams": hyperparams.to_dict(),
               "normalized": normalizer is not None, "base": None if base is None else base.config(),
@@ -124,9 +123,8 @@ def _read_normalizer(file: Path):
 def _read_base(folder: Path, settings: TrainSettings) -> Controller | None:
     if settings.residual is None:
         return None
-    if settings.residual in FUZZY_BASES:
-        return FuzzyCTC.load(_require(folder / BASE_FILE))
-    return controllers.make(settings.residual)
+    base = controllers.make(settings.residual)
+    return type(base).load(_require(folder / BASE_FILE)) if base.requires_fit else base
 
 
 def load_agent(path: str | Path) -> SavedAgent:

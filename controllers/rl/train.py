@@ -23,7 +23,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from controllers.registry import CONTROLLERS
+from controllers.registry import available
 from controllers.rl import require_sb3
 from controllers.rl.hyperparams import Hyperparams, parse_overrides, resolve
 from controllers.rl.settings import ALGORITHMS, TrainSettings, algorithm_class, make_base, make_env
@@ -141,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "(default: %(default)s)")
     parser.add_argument("--control-period", type=float, default=d.control_period,
                         help="policy control period in s, a multiple of the env's 1 ms (default: %(default)s)")
-    parser.add_argument("--residual", choices=list(CONTROLLERS), default=None,
+    parser.add_argument("--residual", choices=[n for n in available() if not n.endswith(":PATH")], default=None,
                         help="learn a correction on top of this zoo controller (default: none)")
     parser.add_argument("--action-scale", type=float, default=None,
                         help="force of a unit learned action, N (default: the 500 N force limit, "
