@@ -3,7 +3,10 @@
 Importing this package registers ``PSP3-v0``.
 """
 
-from gymnasium.envs.registration import register, registry
+__version__ = "0.2.0"
+"""The version of the psp3 distribution (read by the CLIs and written into results)."""
+
+from gymnasium.envs.registration import register, registry  # noqa: E402
 
 from psp3_gym.env import PSP3Env
 from psp3_gym.params import RobotParams
@@ -16,5 +19,5 @@ if "PSP3-v0" not in registry:
     register(id="PSP3-v0", entry_point="psp3_gym.env:PSP3Env",
              vector_entry_point="psp3_gym.vector_env:PSP3VectorEnv")
 
-__all__ = ["PSP3Env", "PSP3VectorEnv", "PSP3Robot", "RobotParams", "HarmonicReference", "JointTrajectory",
+__all__ = ["__version__", "PSP3Env", "PSP3VectorEnv", "PSP3Robot", "RobotParams", "HarmonicReference", "JointTrajectory",
            "ellipse", "figure_eight", "random_smooth", "make_reference", "OBS_SIZE"]
