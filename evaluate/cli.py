@@ -1,30 +1,45 @@
-"""``psp3-eval``: the paper's experiments from the command line.
+"""``psp3-eval``: the paper's experiments, and this project's, from the command line.
 
     psp3-eval all --out results/paper
-    psp3-eval table2 --controllers pd,ctc,t1-fctc,it2-fctc --noise 0,0.25 --seeds 5 --jobs 2 --out results/table2
+    psp3-eval table2 --controllers pd,ctc,t1-fctc,it2-fctc --noise 0,0.25 --seeds 20 --jobs 2 --out results/table2
+    psp3-eval mismatch --controllers pd,ctc,rl:results/rl/ppo --out results/mismatch
 
-Bad arguments exit with status 2 and a message saying what is accepted.
+Exit status: 0 when every run succeeded, 1 when any run failed (after every result and
+the report were written), 2 for a bad argument or an unusable ``--out`` (before any work).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import controllers
-from evaluate.experiments import EXPERIMENTS, Settings, run
+from evaluate.execution import check_out
+from evaluate.experiments import EXPERIMENTS, default_settings, run
+from evaluate.plan import DEFAULT_SEEDS
+from psp3_gym import __version__
 from psp3_gym.references import make_reference
+from psp3_gym.validation import number
 
 DESCRIPTIONS = {
-    "table2": "all four controllers at alpha = 0 and 0.25 (paper Table 2)",
+    "table2": "PD, PD + gravity, CTC, T1 and IT2 fuzzy CTC at alpha = 0 and 0.25 (paper Table 2)",
     "sweep": "CTC, T1 and IT2 over alpha = 0, 0.05, ..., 0.5: SAE and Eq. 18 against alpha (paper Fig. 12)",
     "timing": "compute time of one control step of each controller, runs alone (paper Table 3)",
     "paths": "3-D and top views of the followed paths, first seed (paper Figs. 9-10)",
     "surfaces": "m31 and g31 control surfaces of T1 vs IT2 at zero velocity, first seed (paper Fig. 11)",
-    "all": "every experiment above on its defaults, and the report",
+    "mismatch": "every controller on plants that differ from its model: structural error beta and payload sweeps",
+    "sensitivity": "Eq. 18 over the antecedent width x IT2 blur and x consequent spread (the paper's open choices)",
+    "claims": "the paper's seven claims, each with its numbers, 95% intervals and a verdict",
+    "all": "every experiment but sensitivity on its defaults, and the report",
 }
+IN_ALL = ("table2", "sweep", "timing", "paths", "surfaces", "mismatch", "claims")
+"""The experiments of ``psp3-eval all`` (``sensitivity`` is its own command: a grid of 160 settings)."""
+FIXED_CONTROLLERS = ("surfaces", "sensitivity")
+"""Experiments about the two fuzzy controllers only: no ``--controllers``."""
+PLANT_OPTIONS = ("table2", "sweep", "mismatch")
+"""Experiments with ``--model-error`` and ``--payload``."""
 CONTROL_PERIOD = 1e-3
 """The env's control period, s: a shortened reference must last a multiple of it."""
 
@@ -37,7 +52,7 @@ def _items(text: str) -> list[str]:
 
 
 def controller_list(text: str) -> tuple[str, ...]:
-    """Registry names (or ``rl:PATH`` with a loadable model file), comma-separated."""
+    """Registry names (or ``rl:PATH`` with a loadable model folder), comma-separated."""
     names = _items(text)
     for name in names:
         try:
@@ -48,19 +63,24 @@ def controller_list(text: str) -> tuple[str, ...]:
     return tuple(dict.fromkeys(names))
 
 
-def noise_list(text: str) -> tuple[float, ...]:
-    """Noise levels alpha in [0, 1], comma-separated."""
-    levels = []
-    for item in _items(text):
-        try:
-            level = float(item)
-        except ValueError:
-            level = math.nan
-        if not 0.0 <= level <= 1.0:
-            raise argparse.ArgumentTypeError(
-                f"noise levels must be comma-separated numbers in [0, 1] (e.g. 0,0.25), got {item!r}")
-        levels.append(level)
-    return tuple(dict.fromkeys(levels))
+def number_list(what: str, low: float, high: float, example: str) -> Callable[[str], tuple[float, ...]]:
+    """A parser of comma-separated numbers in ``[low, high]``."""
+    def parse(text: str) -> tuple[float, ...]:
+        values = []
+        for item in _items(text):
+            try:
+                values.append(number(what, float(item), low, high))
+            except ValueError:
+                raise argparse.ArgumentTypeError(
+                    f"{what} must be comma-separated numbers in [{low:g}, {high:g}] (e.g. {example}), "
+                    f"got {item!r}") from None
+        return tuple(dict.fromkeys(values))
+    return parse
+
+
+noise_list = number_list("noise levels", 0.0, 1.0, "0,0.25")
+model_error_list = number_list("structural errors", 0.0, 0.5, "0,0.05,0.1")
+payload_list = number_list("payloads", 0.0, 1000.0, "0,0.5,2")
 
 
 def method_list(text: str) -> tuple[str, ...]:
@@ -125,11 +145,12 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``psp3-eval`` argument parser, one subcommand per experiment and ``all``."""
     parser = argparse.ArgumentParser(prog="psp3-eval", description="The paper's experiments, seeded, with "
                                      "95% intervals, figures and a report beside the paper's numbers.")
+    parser.add_argument("--version", action="version", version=f"psp3 {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command, description in DESCRIPTIONS.items():
         p = sub.add_parser(command, help=description, description=description)
         experiment = EXPERIMENTS.get(command)
-        if experiment is not None and command != "surfaces":
+        if experiment is not None and command not in FIXED_CONTROLLERS:
             p.add_argument("--controllers", type=controller_list, default=experiment.controllers,
                            metavar="NAMES",
                            help=f"comma-separated, from {', '.join(controllers.available())} "
@@ -139,31 +160,47 @@ def build_parser() -> argparse.ArgumentParser:
                            help="noise levels alpha in [0, 1] (Eq. 17), comma-separated"
                                 + ("; the first is used" if command == "surfaces" else "")
                                 + f" (default {_fmt(experiment.noise)})")
+        if command in PLANT_OPTIONS:
+            plant = default_settings(command)
+            p.add_argument("--model-error", type=model_error_list, default=plant.model_error, metavar="BETAS",
+                           help="structural errors beta in [0, 0.5] of the plant: each mass and inertia drawn "
+                                f"within +-beta per episode, comma-separated (default {_fmt(plant.model_error)})")
+            p.add_argument("--payload", type=payload_list, default=plant.payload, metavar="KGS",
+                           help="unknown payloads at the plant's tool tip, kg, comma-separated "
+                                f"(default {_fmt(plant.payload)})")
         p.add_argument("--methods", type=method_list, default=("max", "mean"), metavar="METHODS",
                        help="rule learning of the fuzzy controllers: max (the paper's look-up table) and/or mean "
                             "(default both)")
-        p.add_argument("--seeds", type=seed_count, default=tuple(range(5)), metavar="N",
-                       help="number of seeds n: seeds 0..n-1 (seed s: env seed s and training seed s; default 5)")
+        p.add_argument("--seeds", type=seed_count, default=DEFAULT_SEEDS, metavar="N",
+                       help="number of seeds n: seeds 0..n-1 (seed s: env seed s and training seed s; "
+                            f"default {len(DEFAULT_SEEDS)})")
         p.add_argument("--reference", type=reference_name, default="ellipse", metavar="NAME",
                        help="ellipse (default), figure-eight, random or random-SEED")
         p.add_argument("--duration", type=duration, default=None, metavar="SECONDS",
                        help="shorten the reference to this many seconds (quick runs)")
         p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default results/COMMAND)")
         p.add_argument("--jobs", type=job_count, default=-1, metavar="N",
-                       help="parallel runs (joblib n_jobs; default -1: every core, 1: in this process)")
+                       help="parallel batches of runs (joblib n_jobs; default -1: every core, 1: in this process)")
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
-    args = build_parser().parse_args(argv)
-    common = {"methods": args.methods, "seeds": args.seeds, "reference": args.reference, "duration": args.duration}
-    names = list(EXPERIMENTS) if args.command == "all" else [args.command]
-    experiments = {
-        name: Settings(controllers=getattr(args, "controllers", EXPERIMENTS[name].controllers),
-                       noise=getattr(args, "noise", EXPERIMENTS[name].noise), **common)
-        for name in names}
+    parser = build_parser()
+    args = parser.parse_args(argv)
     out = args.out if args.out is not None else Path("results") / args.command
-    run(args.command, experiments, out, args.jobs)
-    print(f"results in {out}: results.json, results.csv, report.md")
-    return 0
+    try:
+        check_out(out)
+    except ValueError as exc:
+        parser.error(str(exc))
+    common = {"methods": args.methods, "seeds": args.seeds, "reference": args.reference, "duration": args.duration}
+    for name in ("controllers", "noise", "model_error", "payload"):
+        if hasattr(args, name):
+            common[name] = getattr(args, name)
+    names = IN_ALL if args.command == "all" else (args.command,)
+    experiments = {name: default_settings(name, **common) for name in names}
+    results, tally = run(args.command, experiments, out, args.jobs)
+    total = tally.computed + tally.reused
+    print(f"{total} runs: {tally.computed} computed, {tally.reused} reused, {tally.failed} failed; "
+          f"report: {out / 'report.md'} (results.json, results.csv beside it)")
+    return 1 if tally.failed else 0

@@ -1,12 +1,6 @@
-"""The paper's experiments (Table 2, Fig. 12, Table 3, Figs. 9-10, Fig. 11) as sets of runs.
-
-An experiment plans its runs (:class:`Job`), :func:`run` executes every planned run not
-already stored in the output folder (in parallel through ``joblib``; runs measured for
-Table 3 alone, in this process) and then each experiment summarises its runs into
-aggregates and figures. ``joblib.Parallel`` is called without a backend, so a
-``joblib.parallel_config(backend="dask")`` (or ``"ray"``) around :func:`run` sends the
-runs to that cluster; the output folder must then be on a filesystem the workers share.
-"""
+"""The paper's experiments (Table 2, Fig. 12, Table 3, Figs. 9-10, Fig. 11) and this project's
+(``mismatch``, ``sensitivity``, ``claims``) as sets of runs, and :func:`run`, which executes
+them into an output folder and writes the results, the figures and the report."""
 
 from __future__ import annotations
 
@@ -16,94 +10,25 @@ import importlib.metadata
 import os
 import platform
 import sys
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
-from joblib import Parallel, delayed
-from tqdm.auto import tqdm
 
-from controllers.fuzzy_ctc import FuzzyCTC
-from controllers.rule_learning import SIGMA_PER_SUBDOMAIN
-from evaluate import plots, report, storage
-from evaluate.runner import FUZZY, RunSpec, execute, fuzzy_controller
+from evaluate import claims, mismatch, plots, report, sensitivity, storage
+from evaluate.execution import Job, Tally, execute_jobs
+from evaluate.plan import BUDGET_MS, FUZZY, PAPER_CONTROLLERS, SWEEP_NOISE, TIMING_SEEDS, Experiment, Settings
+from evaluate.runner import RunSpec, fitted_controller
 from evaluate.stats import aggregate, performance_by_seed
+from psp3_gym import __version__
 
-SCHEMA = "psp3-eval-results/1"
-PAPER_CONTROLLERS = ("pd", "ctc", "t1-fctc", "it2-fctc")
-SWEEP_NOISE = tuple(round(0.05 * i, 2) for i in range(11))
-"""alpha = 0, 0.05, ..., 0.5 (paper Fig. 12)."""
-BUDGET_MS = 2.0
-"""The paper's real-time budget per control step, ms."""
+SCHEMA = "psp3-eval-results/2"
 SURFACE_ELEMENTS = {"m31": 6, "g31": 20}
 """Fig. 11's model elements and their index among the 21 approximator outputs."""
 SURFACE_POINTS = 41
 """Grid points per axis of a control surface."""
 
 
-@dataclass(frozen=True)
-class Settings:
-    """What an experiment runs: controllers, rule-learning methods of the fuzzy ones,
-    noise levels (alpha), seeds, the reference and its length (s; None: its own)."""
-
-    controllers: tuple[str, ...] = PAPER_CONTROLLERS
-    methods: tuple[str, ...] = ("max", "mean")
-    noise: tuple[float, ...] = (0.0, 0.25)
-    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
-    reference: str = "ellipse"
-    duration: float | None = None
-
-    def specs(self, timing: bool = False) -> list[RunSpec]:
-        """Every (controller, method, noise, seed) run; fuzzy controllers once per method."""
-        return [RunSpec(name, method, noise, seed, self.reference, self.duration, timing)
-                for name in self.controllers for method in (self.methods if name in FUZZY else (None,))
-                for noise in self.noise for seed in self.seeds]
-
-
-class Job(NamedTuple):
-    """A run to have, and whether its tip path must be stored too."""
-
-    spec: RunSpec
-    trace: bool = False
-
-
-class Experiment(NamedTuple):
-    """Default controllers and noise levels, how many of the seeds it uses (None: all),
-    the planned runs, and the summary of their records."""
-
-    controllers: tuple[str, ...]
-    noise: tuple[float, ...]
-    max_seeds: int | None
-    plan: Callable[[Settings], list[Job]]
-    summarize: Callable[[Settings, list[dict], Path], dict]
-
-
-def execute_jobs(jobs: Sequence[Job], out: Path, n_jobs: int | None = -1, desc: str = "runs") -> dict[str, dict]:
-    """Records of ``jobs`` by key. Stored successful runs are reused; the others run
-    (``n_jobs == 1``: one after another in this process, else ``joblib.Parallel``) and
-    each is stored as soon as it finishes."""
-    records, todo = {}, []
-    for job in jobs:
-        record = storage.load_run(out, job.spec.key)
-        if record is not None and (not job.trace or storage.trace_path(out, job.spec.key).exists()):
-            records[job.spec.key] = record
-        else:
-            todo.append(job)
-    if todo:
-        if n_jobs == 1:
-            results = (execute(job.spec, out, job.trace) for job in todo)
-        else:
-            results = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
-                delayed(execute)(job.spec, out, job.trace) for job in todo)
-        for record in tqdm(results, total=len(todo), desc=desc, unit="run"):
-            storage.write_json(storage.run_path(out, record["key"]), record)
-            records[record["key"]] = record
-    return {job.spec.key: records[job.spec.key] for job in jobs}
-
-
-# ---------------------------------------------------------------------------- experiments
+# ---------------------------------------------------------------------------- the paper's experiments
 
 def _all_runs(settings: Settings) -> list[Job]:
     return [Job(spec) for spec in settings.specs()]
@@ -134,8 +59,9 @@ def _path_runs(settings: Settings) -> list[Job]:
 
 def _paths(settings: Settings, records: list[dict], out: Path) -> dict:
     figures = []
+    methods = sorted({r["method"] for r in records if r["method"]}) or [None]
     for noise in settings.noise:
-        for method in settings.methods if any(c in FUZZY for c in settings.controllers) else (None,):
+        for method in methods:
             traces = {}
             for r in records:
                 trace = storage.load_trace(out, r["key"]) if r["status"] == "ok" else None
@@ -147,13 +73,17 @@ def _paths(settings: Settings, records: list[dict], out: Path) -> dict:
     return {"runs": [r["key"] for r in records], "figures": figures}
 
 
-def control_surface(ctrl: FuzzyCTC, index: int, points: int = SURFACE_POINTS):
-    """Output ``index`` of ``ctrl``'s approximators over its training domain of
+def control_surface(ctrl, index: int, points: int = SURFACE_POINTS):
+    """Output ``index`` of a fuzzy controller's approximators over its training domain of
     ``(q1-q2, q1-q3)`` with zero velocities: grids ``x, y`` (m) and the lower, midpoint
     and upper values (points, points) in the element's unit. The domain is the observed
-    range the rule learning split into sub-domains of length ``sigma / SIGMA_PER_SUBDOMAIN``."""
+    range the rule learning split into sub-domains (the span of the set centres plus half
+    a sub-domain at each end)."""
     grid = ctrl.system.grid
-    half = grid.sigmas[:2, 0] / SIGMA_PER_SUBDOMAIN / 2
+    if grid.n_sets > 1:  # half a sub-domain: half the spacing of the set centres
+        half = 0.5 * (grid.means[:2, -1] - grid.means[:2, 0]) / (grid.n_sets - 1)
+    else:  # one set: its sub-domain is the whole range, sigma = sigma_fraction * range
+        half = 0.5 * grid.sigmas[:2, 0] / ctrl.sigma_fraction
     lo, hi = grid.means[:2, 0] - half, grid.means[:2, -1] + half
     x, y = np.meshgrid(np.linspace(lo[0], hi[0], points), np.linspace(lo[1], hi[1], points))
     obs = np.zeros((x.size, 15))
@@ -174,10 +104,10 @@ def _surfaces(settings: Settings, records: list[dict], out: Path) -> dict:
     entries, figures = [], []
     for method in settings.methods:
         surfaces = {}
-        for name in FUZZY:
+        for name in settings.controllers:
             try:
-                ctrl, _ = fuzzy_controller(RunSpec(name, method, noise, seed, settings.reference, settings.duration),
-                                           out)
+                spec = RunSpec.make(name, method, noise, seed, reference=settings.reference, duration=settings.duration)
+                ctrl, _ = fitted_controller(spec, out)
             except Exception as exc:  # recorded; the other surfaces and the results are kept
                 entries.append({"controller": name, "method": method, "error": repr(exc)})
                 continue
@@ -195,24 +125,56 @@ def _surfaces(settings: Settings, records: list[dict], out: Path) -> dict:
 
 EXPERIMENTS: dict[str, Experiment] = {
     "table2": Experiment(PAPER_CONTROLLERS, (0.0, 0.25), None, _all_runs, _tables),
-    "sweep": Experiment(("ctc", "t1-fctc", "it2-fctc"), SWEEP_NOISE, None, _all_runs, _sweep),
-    "timing": Experiment(PAPER_CONTROLLERS, (0.25,), None, _timing_runs, _timing),
+    "sweep": Experiment(("ctc", *FUZZY), SWEEP_NOISE, None, _all_runs, _sweep),
+    "timing": Experiment(PAPER_CONTROLLERS, (0.25,), TIMING_SEEDS, _timing_runs, _timing),
     "paths": Experiment(PAPER_CONTROLLERS, (0.0, 0.25), 1, _path_runs, _paths),
     "surfaces": Experiment(FUZZY, (0.25,), 1, lambda settings: [], _surfaces),
+    "mismatch": Experiment(PAPER_CONTROLLERS, (0.0, 0.25), None, mismatch.plan, mismatch.summarize),
+    "sensitivity": Experiment(FUZZY, (0.0, 0.25), None, sensitivity.plan, sensitivity.summarize),
+    "claims": Experiment(PAPER_CONTROLLERS, (0.0, 0.25), None, claims.plan, claims.summarize),
 }
 """Experiments by subcommand name; ``all`` runs every one on its defaults."""
 
-
-def versions() -> dict[str, str]:
-    """Python, platform and package versions of this run."""
-    packages = ("psp3", "numpy", "scipy", "numba", "gymnasium", "joblib", "matplotlib", "tqdm")
-    return {"python": sys.version.split()[0], "platform": platform.platform(), "cpus": str(os.cpu_count()),
-            **{p: importlib.metadata.version(p) for p in packages}}
+EXPERIMENT_PLANTS = {"mismatch": (mismatch.BETAS, mismatch.PAYLOADS)}
+"""Default (betas, payloads) of the experiments that vary the plant; the others use the nominal plant."""
 
 
-def run(command: str, experiments: dict[str, Settings], out: Path, jobs: int | None = -1) -> dict:
+def default_settings(name: str, **common) -> Settings:
+    """The settings of experiment ``name`` on its defaults, updated by ``common``."""
+    experiment = EXPERIMENTS[name]
+    betas, payloads = EXPERIMENT_PLANTS.get(name, ((0.0,), (0.0,)))
+    fields = {"controllers": experiment.controllers, "noise": experiment.noise, "model_error": betas,
+              "payload": payloads, **common}
+    return Settings(**fields)
+
+
+def versions(records: list[dict]) -> dict[str, str]:
+    """Python, platform and the versions of the packages the runs used (torch and
+    Stable-Baselines3 too when a run used an ``rl:`` controller)."""
+    packages = ["psp3", "numpy", "scipy", "numba", "gymnasium", "joblib", "matplotlib", "tqdm"]
+    if any(str(r["controller"]).startswith("rl:") for r in records):
+        packages += ["torch", "stable-baselines3"]
+    found = {}
+    for p in packages:
+        try:
+            found[p] = importlib.metadata.version(p)
+        except importlib.metadata.PackageNotFoundError:
+            found[p] = None
+    found["psp3"] = __version__
+    return {"python": sys.version.split()[0], "platform": platform.platform(), "cpus": str(os.cpu_count()), **found}
+
+
+def _remove_stale_figures(out: Path, figures: set[str]) -> None:
+    """Delete the top-level PNGs of an earlier command that this one does not write."""
+    for png in out.glob("*.png"):
+        if png.name not in figures:
+            png.unlink()
+
+
+def run(command: str, experiments: dict[str, Settings], out: Path, jobs: int | None = -1) -> tuple[dict, Tally]:
     """Run ``experiments`` (name -> settings) into ``out`` and write ``results.json``,
-    ``results.csv``, ``report.md`` and the figures there; returns the results."""
+    ``results.csv``, ``report.md`` and the figures there; returns the results and how the
+    runs were obtained (computed, reused, failed)."""
     out = Path(out)
     experiments = {name: dataclasses.replace(settings, seeds=settings.seeds[:EXPERIMENTS[name].max_seeds])
                    for name, settings in experiments.items()}
@@ -220,16 +182,16 @@ def run(command: str, experiments: dict[str, Settings], out: Path, jobs: int | N
     merged: dict[str, Job] = {}
     for job in (job for plan in plans.values() for job in plan):
         merged[job.spec.key] = Job(job.spec, job.trace or merged.get(job.spec.key, job).trace)
-    records = execute_jobs([j for j in merged.values() if not j.spec.timing], out, jobs, desc=command)
-    records.update(execute_jobs([j for j in merged.values() if j.spec.timing], out, 1, desc="timing"))
+    records, tally = execute_jobs(list(merged.values()), out, jobs, desc=command)
+    summaries = {name: {"settings": dataclasses.asdict(settings), **EXPERIMENTS[name].summarize(
+        settings, [records[job.spec.key] for job in plans[name]], out)} for name, settings in experiments.items()}
+    _remove_stale_figures(out, {f for s in summaries.values() for f in s.get("figures", [])})
     results = {
         "schema": SCHEMA, "command": command, "created": datetime.datetime.now().isoformat(timespec="seconds"),
-        "out": str(out), "jobs": jobs, "versions": versions(),
-        "experiments": {name: {"settings": dataclasses.asdict(settings), **EXPERIMENTS[name].summarize(
-            settings, [records[job.spec.key] for job in plans[name]], out)} for name, settings in experiments.items()},
-        "runs": list(records.values()),
+        "out": str(out), "jobs": jobs, "versions": versions(list(records.values())),
+        "tally": dataclasses.asdict(tally), "experiments": summaries, "runs": list(records.values()),
     }
     storage.write_json(out / "results.json", results)
     storage.write_csv(out / "results.csv", results["runs"])
     storage.write_text(out / "report.md", report.render(results))
-    return results
+    return results, tally

@@ -1,4 +1,4 @@
-"""Performance measures of one episode (DESIGN.md section 4) and the paper's Eq. 18.
+"""Performance measures of one episode (``docs/design.md``, "Measures") and the paper's Eq. 18.
 
 Every measure is computed from the post-step samples of the episode (one per control
 step): the tool-tip error the env reports after the step, the joint error after the
@@ -30,7 +30,8 @@ class Episode(NamedTuple):
 
     tip, tip_ref (T, 3): tool tip and its reference, m. tip_error (T,): their distance
     as the env reports it, m. q, q_ref (T, 3): joints and their reference, m. tau (T, 3):
-    applied forces, N. step_time (T,): controller wall time per step, s. torque_width
+    applied forces, N. step_time (T,) or None: controller wall time per step, s (None
+    when not measured: a batched episode). torque_width
     (T, 3) or None: width of an interval controller's torque interval, N. terminated:
     whether the robot left the workspace before the end of the reference.
     """
@@ -41,7 +42,7 @@ class Episode(NamedTuple):
     q: np.ndarray
     q_ref: np.ndarray
     tau: np.ndarray
-    step_time: np.ndarray
+    step_time: np.ndarray | None
     torque_width: np.ndarray | None
     terminated: bool
 
@@ -65,16 +66,17 @@ def performance(sae_t1: float, sae_t2: float) -> float:
 
 def summarize(episode: Episode) -> dict[str, float | None]:
     """Every measure of :data:`MEASURES` for ``episode``; ``torque_width_mean`` is None
-    for controllers without a torque interval."""
-    step_ms = np.asarray(episode.step_time) * 1e3
+    for controllers without a torque interval, the step times are None when not measured."""
+    timed = episode.step_time is not None
+    step_ms = np.asarray(episode.step_time) * 1e3 if timed else None
     return {
         "sae": sae(episode.tip_error),
         "joint_sae": sae(episode.q - episode.q_ref),
         "mean_tip_error_mm": float(np.mean(episode.tip_error) * 1e3),
         "max_tip_error_mm": float(np.max(episode.tip_error) * 1e3),
         "rms_force": rms(episode.tau),
-        "step_time_median_ms": float(np.median(step_ms)),
-        "step_time_p99_ms": float(np.percentile(step_ms, 99)),
-        "step_time_max_ms": float(np.max(step_ms)),
+        "step_time_median_ms": float(np.median(step_ms)) if timed else None,
+        "step_time_p99_ms": float(np.percentile(step_ms, 99)) if timed else None,
+        "step_time_max_ms": float(np.max(step_ms)) if timed else None,
         "torque_width_mean": None if episode.torque_width is None else float(np.mean(episode.torque_width)),
     }

@@ -100,3 +100,58 @@ def plot_surfaces(path: Path, surfaces: dict[tuple[str, str], tuple[np.ndarray, 
         ax.set(xlabel="q1-q2 (mm)", ylabel="q1-q3 (mm)", zlabel=element, title=f"{element}, {controller}")
     fig.suptitle(title)
     return _save(fig, path)
+
+
+def plot_mismatch(path: Path, aggregates: Sequence[dict]) -> Path:
+    """SAE (m, log scale, mean and 95% CI) against the structural error beta (payload 0) and
+    against the payload (beta 0), one line per controller, one row per noise level."""
+    noises = sorted({e["noise"] for e in aggregates})
+    fig = Figure(figsize=(12, 4.2 * max(len(noises), 1)), layout="constrained")
+    for row, noise in enumerate(noises):
+        for col, (axis, other, unit) in enumerate((("model_error", "payload", "beta (%)"),
+                                                   ("payload", "model_error", "payload (kg)"))):
+            ax = fig.add_subplot(len(noises), 2, 2 * row + col + 1)
+            curves: dict[tuple, list[dict]] = {}
+            for e in aggregates:
+                if e["noise"] == noise and e[other] == 0.0 and not e["timing"] and e["measures"]["sae"]["mean"]:
+                    curves.setdefault((e["controller"], e["method"]), []).append(e)
+            for (controller, method), entries in curves.items():
+                entries = sorted(entries, key=lambda e: e[axis])
+                x = np.array([e[axis] for e in entries]) * (100 if axis == "model_error" else 1)
+                mean, low, high = _band([e["measures"]["sae"] for e in entries])
+                ax.errorbar(x, mean, yerr=[mean - low, high - mean], marker="o", ms=3, capsize=2,
+                            ls="--" if method == "mean" else "-", label=_label(controller, method))
+            ax.set(yscale="log", xlabel=unit, ylabel="SAE of the tool tip (m)",
+                   title=f"alpha = {noise:g}: SAE against the {'structural error' if col == 0 else 'payload'}")
+            ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def plot_sensitivity(path: Path, panels: Sequence[dict], defaults: dict, title: str) -> Path:
+    """Heat maps of Eq. 18 (%) over sigma fraction x blur / spread, one per panel, with this
+    project's choice (circle) and the paper's blur (dashed line) marked; cells whose 95% CI
+    excludes 0 are annotated with their mean."""
+    fig = Figure(figsize=(5.2 * max(len(panels), 1), 4.6), layout="constrained")
+    for k, panel in enumerate(panels):
+        ax = fig.add_subplot(1, len(panels), k + 1)
+        mean, low, high = (np.asarray(panel[key], dtype=float) for key in ("mean", "ci_low", "ci_high"))
+        limit = np.nanmax(np.abs(mean)) if np.isfinite(mean).any() else 1.0
+        image = ax.imshow(mean, origin="lower", cmap="RdBu", vmin=-limit, vmax=limit, aspect="auto")
+        values, sigmas = panel["values"], panel["sigma_fractions"]
+        ax.set_xticks(range(len(values)), [f"{v:g}" for v in values])
+        ax.set_yticks(range(len(sigmas)), [f"{s:.3g}" for s in sigmas])
+        for i, j in np.ndindex(mean.shape):
+            significant = low[i, j] > 0 or high[i, j] < 0
+            if np.isfinite(mean[i, j]):
+                ax.text(j, i, f"{mean[i, j]:.1f}" + ("*" if significant else ""), ha="center", va="center", fontsize=7)
+        axis = panel["axis"]
+        ours = (values.index(defaults[axis]), sigmas.index(min(sigmas, key=lambda s: abs(s - defaults["sigma_fraction"]))))
+        ax.plot(*ours, "o", mfc="none", mec="k", ms=18, label="this project's default")
+        if axis == "blur_fraction":
+            ax.axvline(values.index(0.1), color="k", ls="--", lw=1, label="paper's blur (0.1)")
+        ax.set(xlabel=axis.replace("_", " "), ylabel="sigma fraction of a sub-domain",
+               title=f"alpha = {panel['noise']:g}")
+        ax.legend(fontsize=7, loc="upper right")
+        fig.colorbar(image, ax=ax, label="Eq. 18 (%), * = 95% CI excludes 0")
+    fig.suptitle(title)
+    return _save(fig, path)

@@ -1,4 +1,5 @@
-"""``report.md``: our Table 2, Table 3 and Fig. 12 numbers beside the paper's."""
+"""``report.md``: our Table 2, Table 3 and Fig. 12 numbers beside the paper's, and the
+sections of this project's experiments (mismatch, sensitivity, claims)."""
 
 from __future__ import annotations
 
@@ -25,7 +26,12 @@ def fmt(iv: dict, digits: int = 4) -> str:
 
 
 def _label(entry: dict) -> str:
-    return entry["controller"] + (f" ({entry['method']})" if entry["method"] else "")
+    """Controller, method and the plant when it is not the nominal one."""
+    plant = [f"beta {entry['model_error']:g}" if entry.get("model_error") else "",
+             f"payload {entry['payload']:g} kg" if entry.get("payload") else "",
+             "explicit plant" if entry.get("plant") else ""]
+    plant = ", ".join(p for p in plant if p)
+    return entry["controller"] + (f" ({entry['method']})" if entry["method"] else "") + (f", {plant}" if plant else "")
 
 
 def _table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -68,9 +74,70 @@ def _table2(exp: dict) -> list[str]:
 def _performance(performance: list[dict], title: str) -> list[str]:
     if not performance:
         return []
-    rows = [[p["method"], f"{p['noise']:g}", fmt(p, 3), ", ".join(f"{v:.3g}" for v in p["values"])]
-            for p in performance]
+    rows = [[_label({**p, "controller": p["method"], "method": None}), f"{p['noise']:g}", fmt(p, 3),
+             ", ".join(f"{v:.3g}" for v in p["values"])] for p in performance]
     return [f"{title}:", ""] + _table(["method", "α", "Eq. 18 (%)", "per seed"], rows) + [""]
+
+
+def _mismatch(exp: dict) -> list[str]:
+    aggregates = [e for e in exp["aggregates"] if e["plant"] is None]
+    noises = sorted({e["noise"] for e in aggregates})
+    lines = ["## Structural uncertainty: the plant is not the model", "", "![mismatch](mismatch.png)", "",
+             "SAE of the tool tip (m), mean ± 95% CI half-width over the seeds. The controllers are told the "
+             "nominal model; the plant's masses and inertias are each drawn within ±β per episode, or it carries "
+             "an unknown payload at the tool tip.", ""]
+    for axis, other, name in (("model_error", "payload", "β"), ("payload", "model_error", "payload (kg)")):
+        values = sorted({e[axis] for e in aggregates if e[other] == 0.0})
+        labels = list(dict.fromkeys(_label({**e, "model_error": 0, "payload": 0}) for e in aggregates))
+        cells = {(_label({**e, "model_error": 0, "payload": 0}), e["noise"], e[axis]): e
+                 for e in aggregates if e[other] == 0.0}
+        for noise in noises:
+            rows = [[label] + [fmt(cells[label, noise, v]["measures"]["sae"]) if (label, noise, v) in cells else "–"
+                               for v in values] for label in labels]
+            lines += [f"α = {noise:g}, SAE against {name}:", ""]
+            lines += _table(["controller"] + [f"{v:g}" for v in values], rows) + [""]
+    case = exp.get("paper_case", [])
+    if case:
+        factor = exp["paper_case_mass_factor"]
+        rows = [[_label(c), fmt(c["sae"]), "–" if c["nominal_sae"] is None else fmt(c["nominal_sae"]),
+                 f"{PAPER_TABLE2[(c['controller'], 0.0)]:.4f}" if (c["controller"], 0.0) in PAPER_TABLE2 else "–"]
+                for c in case]
+        lines += [f"**The paper's case**: the plant's masses {100 * (factor - 1):.2f} % above the model's "
+                  "(inertias unchanged), α = 0:", ""]
+        lines += _table(["controller", "SAE (m), plant 0.14 % heavier", "SAE (m), nominal plant", "paper"], rows)
+        ctc = next((c for c in case if c["controller"] == "ctc"), None)
+        if ctc is not None and ctc["sae"]["mean"] is not None:
+            lines += ["", f"A 0.14 % mass error turns the CTC's SAE from {fmt(ctc['nominal_sae'])} m into "
+                      f"{fmt(ctc['sae'])} m (paper: 0.5354 m): the paper's CTC number is what a model that is off by "
+                      "a fraction of a percent gives, not a property of computed-torque control."]
+    return lines + [""] + _performance(exp["performance"], "Eq. 18 (IT2 vs T1, %) per plant")
+
+
+def _sensitivity(exp: dict) -> list[str]:
+    lines = ["## Sensitivity of Eq. 18 to the fuzzy design choices", ""]
+    lines += [f"![{name}]({name})" for name in exp["figures"]] + [""]
+    d = exp["defaults"]
+    lines += [f"Eq. 18 (IT2 vs T1, %) per cell, mean over the seeds; this project's default: sigma fraction "
+              f"{d['sigma_fraction']:.4g}, blur {d['blur_fraction']:g}, spread factor {d['spread_factor']:g} (the "
+              "paper gives the blur, 0.1, only).", ""]
+    rows = []
+    for p in exp["panels"]:
+        best = p["best"]
+        best_text = "–" if best is None else (f"{best['mean']:.3g} % [{best['ci_low']:.3g}, {best['ci_high']:.3g}] at "
+                                              f"sigma {best['sigma_fraction']:.3g}, {p['axis']} {best[p['axis']]:g}")
+        region = ", ".join(f"({b['sigma_fraction']:.3g}, {b[p['axis']]:g})" for b in p["better"]) or "none"
+        rows.append([p["method"], f"{p['noise']:g}", p["axis"], f"{p['n_better']}/{p['n_cells']}",
+                     f"{p['n_worse']}/{p['n_cells']}", best_text, region])
+    lines += _table(["method", "α", "panel", "IT2 better (CI > 0)", "IT2 worse (CI < 0)", "best cell",
+                     "cells where IT2 is better (sigma, value)"], rows)
+    return lines + [""]
+
+
+def _claims(exp: dict) -> list[str]:
+    rows = [[str(c["claim"]), c["statement"], c["numbers"], f"**{c['verdict']}**", c["reason"]] for c in exp["claims"]]
+    return ([f"## The paper's claims over {exp['seeds']} seeds", "",
+             "Numbers: mean [95% Student-t interval] over the seeds; Eq. 18 is computed per seed pair.", ""]
+            + _table(["#", "claim", "measured", "verdict", "reason"], rows) + [""])
 
 
 def _timing(exp: dict) -> list[str]:
@@ -159,11 +226,20 @@ def render(results: dict) -> str:
     lines = [f"# psp3-eval {results['command']}", "",
              f"Created {results['created']}; psp3 {v['psp3']}, Python {v['python']}, numpy {v['numpy']}, "
              f"{v['platform']}, {v['cpus']} CPUs. Settings per experiment are in `results.json`.", ""]
+    t = results["tally"]
+    lines += [f"Runs: {t['computed']} computed, {t['reused']} reused from earlier invocations, {t['failed']} failed.",
+              ""]
     for name, exp in exps.items():
         s = exp["settings"]
+        seeds = s["seeds"]
+        seed_text = f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 2 \
+            else ", ".join(map(str, seeds))
+        plant = "" if list(s["model_error"]) == [0.0] and list(s["payload"]) == [0.0] else \
+            f"; β {', '.join(f'{b:g}' for b in s['model_error'])}; payload {', '.join(f'{p:g}' for p in s['payload'])} kg"
         lines.append(f"- {name}: controllers {', '.join(s['controllers'])}; methods {', '.join(s['methods'])}; "
-                     f"α {', '.join(f'{a:g}' for a in s['noise'])}; seeds {', '.join(map(str, s['seeds']))}; "
-                     f"reference {s['reference']}" + (f" shortened to {s['duration']:g} s" if s["duration"] else ""))
+                     f"α {', '.join(f'{a:g}' for a in s['noise'])}; seeds {seed_text} ({len(seeds)}); "
+                     f"reference {s['reference']}" + (f" shortened to {s['duration']:g} s" if s["duration"] else "")
+                     + plant)
     lines.append("")
     if "table2" in exps:
         lines += _table2(exps["table2"])
@@ -175,5 +251,11 @@ def render(results: dict) -> str:
         lines += _figures("Figs. 9-10: followed paths", exps["paths"])
     if "surfaces" in exps:
         lines += _surfaces(exps["surfaces"])
+    if "mismatch" in exps:
+        lines += _mismatch(exps["mismatch"])
+    if "sensitivity" in exps:
+        lines += _sensitivity(exps["sensitivity"])
+    if "claims" in exps:
+        lines += _claims(exps["claims"])
     lines += _failures(results["runs"])
     return "\n".join(lines) + "\n"

@@ -1,41 +1,61 @@
-"""One run: build (or reuse) the controller, drive one episode of ``PSP3Env``, measure it.
+"""Runs: what one seeded episode is (:class:`RunSpec`), its content fingerprint, the
+controller it needs (a fitted one cached by content), and executing it — alone in a
+``PSP3Env`` (:func:`execute`, which also measures the step time), or together with the
+other seeds of its setting as one batched episode in a ``PSP3VectorEnv``
+(:func:`execute_batch`, the same numbers).
 
-A run is fully defined by its :class:`RunSpec`; seed ``s`` seeds the env (its Eq. 17
-model noise) and, for the fuzzy controllers, the training run and training noise.
+Seed ``s`` seeds the env (copy ``i`` of a batch is seeded with its run's seed, as a
+single env would be) and the controller's fit (training-noise draws) and run-time
+randomness. A run's record carries a ``fingerprint`` of everything that determines it;
+a stored run is reused only while it matches.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import time
 import traceback
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 import controllers
-from controllers.fuzzy_ctc import FuzzyCTC
 from evaluate import storage
 from evaluate.measures import MEASURES, Episode, summarize
+from psp3_gym import __version__
 from psp3_gym.env import PSP3Env
 from psp3_gym.noise import perturb_model
+from psp3_gym.params import RobotParams
 from psp3_gym.references import HarmonicReference, make_reference
+from psp3_gym.vector_env import PSP3VectorEnv
 
-FUZZY = ("t1-fctc", "it2-fctc")
-"""Controllers trained per noise level and seed; they have a rule-learning ``method``."""
+
+def _options(options) -> tuple[tuple[str, Any], ...]:
+    """Keyword options as a sorted tuple of pairs (hashable, order-free)."""
+    return tuple(sorted(dict(options).items()))
 
 
 @dataclass(frozen=True)
 class RunSpec:
     """One seeded episode.
 
-    controller: registry name. method: rule learning of a fuzzy controller (``"max"``
-    or ``"mean"``), None otherwise. noise: Eq. 17 alpha of the env and of the fuzzy
-    training data. seed: env and training seed. reference: reference name. duration:
-    reference length in s (None: the reference's own). timing: the run is executed
-    alone, for the step-time measure (Table 3).
+    controller: registry name. method: rule learning of a controller with ``methods``
+    (``"max"``/``"mean"``), else None. noise: Eq. 17 alpha of the env and of the fit's
+    training data. seed: env and controller seed. reference: reference name. duration:
+    its length in s (None: its own). timing: run alone, measuring the step time
+    (Table 3). model_error: structural error beta of the plant, drawn per episode.
+    payload: unknown point mass at the plant's tool tip, kg. plant: factors of
+    :data:`psp3_gym.params.UNCERTAIN_FIELDS` for an explicit plant (None: nominal).
+    params: controller constructor arguments beyond the registry defaults. fit: extra
+    ``fit()`` arguments. Both as sorted ``(name, value)`` pairs; build them with
+    :meth:`make`.
     """
 
     controller: str
@@ -45,6 +65,18 @@ class RunSpec:
     reference: str = "ellipse"
     duration: float | None = None
     timing: bool = False
+    model_error: float = 0.0
+    payload: float = 0.0
+    plant: tuple[float, ...] | None = None
+    params: tuple[tuple[str, Any], ...] = ()
+    fit: tuple[tuple[str, Any], ...] = ()
+
+    @classmethod
+    def make(cls, controller: str, method: str | None, noise: float, seed: int, *, params=(), fit=(),
+             plant=None, **fields) -> "RunSpec":
+        """A spec with ``params`` and ``fit`` given as dicts (or pairs) and ``plant`` as any sequence."""
+        return cls(controller, method, float(noise), int(seed), params=_options(params), fit=_options(fit),
+                   plant=None if plant is None else tuple(float(f) for f in plant), **fields)
 
     @property
     def reference_tag(self) -> str:
@@ -52,48 +84,152 @@ class RunSpec:
         return self.reference if self.duration is None else f"{self.reference}-d{self.duration:g}"
 
     @property
+    def setting_tag(self) -> str:
+        """File-name safe name of everything but the seed and timing."""
+        name = self.controller.replace(":", "-").replace("/", "_")
+        parts = [name] + ([self.method] if self.method else []) + [self.reference_tag, f"a{self.noise:g}"]
+        if self.model_error:
+            parts.append(f"b{self.model_error:g}")
+        if self.payload:
+            parts.append(f"p{self.payload:g}")
+        if self.plant is not None:
+            parts.append("plant" + "x".join(f"{f:.6g}" for f in self.plant))
+        parts += [f"{k}{v:g}" if isinstance(v, float) else f"{k}-{v}" for k, v in self.params + self.fit]
+        return "-".join(parts)
+
+    @property
     def key(self) -> str:
         """Unique, file-name safe name of the run."""
-        name = self.controller.replace(":", "-").replace("/", "_")
-        parts = [name] + ([self.method] if self.method else []) + [self.reference_tag, f"a{self.noise:g}",
-                                                                     f"s{self.seed}"]
-        return "-".join(parts) + ("-timing" if self.timing else "")
+        return f"{self.setting_tag}-s{self.seed}" + ("-timing" if self.timing else "")
 
     def make_reference(self) -> HarmonicReference:
         """The reference, shortened to ``duration`` if given."""
         reference = make_reference(self.reference)
         return reference if self.duration is None else dataclasses.replace(reference, duration=self.duration)
 
+    def env_kwargs(self) -> dict:
+        """The env's arguments (the plant included)."""
+        plant = None if self.plant is None else RobotParams().scaled(self.plant)
+        return {"noise_level": self.noise, "reference": self.make_reference(), "model_error": self.model_error,
+                "payload": self.payload, "plant_params": plant}
+
+    def controller_kwargs(self) -> dict:
+        """``controllers.make`` arguments: ``params`` and the method."""
+        return {**dict(self.params), **({"method": self.method} if self.method else {})}
+
+    def to_record(self) -> dict:
+        """The spec as JSON-ready record fields."""
+        fields = dataclasses.asdict(self)
+        fields.update(params=dict(self.params), fit=dict(self.fit), plant=None if self.plant is None else list(self.plant))
+        return fields
+
+
+def _digest(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:20]
+
+
+def _files_digest(path: Path) -> str:
+    """Digest of the regular files of the folder ``path`` (or of a file's folder): a saved model."""
+    folder = path.parent if path.is_file() else path
+    files = sorted(p for p in folder.iterdir() if p.is_file()) if folder.is_dir() else []
+    h = hashlib.sha256()
+    for file in files:
+        h.update(file.name.encode() + b"\0" + hashlib.sha256(file.read_bytes()).digest())
+    return h.hexdigest()[:20]
+
+
+@lru_cache(maxsize=None)
+def _controller_identity(name: str, kwargs: tuple) -> str:
+    """Digest of what defines a controller before any fit: its config, and for a prefix
+    loader (``rl:PATH``) the files at the path."""
+    ctrl = controllers.make(name, **dict(kwargs))
+    identity = {"config": ctrl.config()}
+    registered = controllers.spec(name)
+    if registered.is_prefix:
+        identity["files"] = _files_digest(Path(name[len(registered.name):]))
+    return _digest(identity)
+
+
+def controller_identity(spec: RunSpec) -> str:
+    """Digest of the controller of ``spec`` as made (before any fit)."""
+    return _controller_identity(spec.controller, _options(spec.controller_kwargs()))
+
+
+def fit_settings(spec: RunSpec) -> dict:
+    """What a fitted controller of ``spec`` is trained with (the plant plays no part: training
+    uses the nominal model)."""
+    return {"controller": controller_identity(spec), "reference": spec.reference, "duration": spec.duration,
+            "training_noise": spec.noise, "seed": spec.seed, "fit": dict(spec.fit), "psp3": __version__}
+
+
+def fingerprint(spec: RunSpec) -> str:
+    """Digest of everything that determines the run of ``spec``."""
+    return _digest({"spec": spec.to_record(), "controller": controller_identity(spec), "psp3": __version__})
+
 
 def model_path(out: Path, spec: RunSpec) -> Path:
-    """File of the fuzzy controller trained for ``spec`` (shared by its timing run)."""
-    name = f"{spec.controller}-{spec.method}-{spec.reference_tag}-a{spec.noise:g}-s{spec.seed}.npz"
-    return Path(out) / "models" / name
+    """File of the fitted controller of ``spec`` (shared by the runs that differ only in the plant or timing)."""
+    tag = dataclasses.replace(spec, model_error=0.0, payload=0.0, plant=None).setting_tag
+    return Path(out) / "models" / f"{tag}-s{spec.seed}.npz"
 
 
-def fuzzy_controller(spec: RunSpec, out: Path) -> tuple[FuzzyCTC, dict]:
-    """The fuzzy controller of ``spec``: loaded from the output folder's model file, or
-    trained (``training_noise = spec.noise``, ``seed = spec.seed``) and saved there.
-    Returns it and a note ``{"file", "trained", "rules"}`` for the run record."""
+def file_digest(path: Path) -> str | None:
+    """SHA-256 of the file at ``path`` (None if it cannot be read)."""
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def fitted_controller(spec: RunSpec, out: Path) -> tuple[controllers.Controller, dict]:
+    """The fitted controller of ``spec``: loaded from the output folder when its stored fit
+    settings and file digest match, else fitted (``training_noise = spec.noise``,
+    ``seed = spec.seed``) and saved there with a note (``<model>.json``) of its settings,
+    digest, rule report and warnings. A model file that fails to load is refitted.
+
+    Returns it and the note ``{"file", "sha256", "trained", "rules", "warnings"}`` for the run record.
+    """
     path = model_path(out, spec)
-    note = {"file": str(path.relative_to(out)), "trained": False, "rules": None}
-    if path.exists():
+    meta_path = path.with_suffix(".json")
+    settings = fit_settings(spec)
+    ctrl = controllers.make(spec.controller, **spec.controller_kwargs())
+    meta = storage.read_json(meta_path)
+    note = {"file": str(path.relative_to(out))}
+    if meta is not None and meta.get("settings") == settings and path.exists():
         try:
-            return FuzzyCTC.load(path), note
+            if file_digest(path) != meta.get("sha256"):
+                raise ValueError("its contents changed since it was written")
+            loaded = type(ctrl).load(path)
+            return loaded, {**note, "sha256": meta["sha256"], "trained": False, "rules": meta["rules"],
+                            "warnings": meta["warnings"]}
         except ValueError as exc:
-            warnings.warn(f"{path} is unreadable ({exc}); retraining", stacklevel=2)
-    ctrl = controllers.make(spec.controller, method=spec.method)
-    report = ctrl.fit(reference=spec.make_reference(), training_noise=spec.noise, seed=spec.seed)
+            warnings.warn(f"{path} is unreadable ({exc}); refitting", stacklevel=2)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        report = ctrl.fit(reference=spec.make_reference(), training_noise=spec.noise, seed=spec.seed, **dict(spec.fit))
+    fit_warnings = sorted({f"{w.category.__name__}: {w.message}" for w in caught})
     ctrl.save(path)
-    note.update(trained=True, rules=report.summary())
-    return ctrl, note
+    rules = report.summary() if hasattr(report, "summary") else None
+    digest = file_digest(path)
+    storage.write_json(meta_path, {"settings": settings, "sha256": digest, "rules": rules, "warnings": fit_warnings})
+    return ctrl, {**note, "sha256": digest, "trained": True, "rules": rules, "warnings": fit_warnings}
 
+
+def build_controller(spec: RunSpec, out: Path) -> tuple[controllers.Controller, dict | None]:
+    """The controller of ``spec`` (fitted if it ``requires_fit``) and its model note (None otherwise)."""
+    ctrl = controllers.make(spec.controller, **spec.controller_kwargs())
+    if ctrl.requires_fit:
+        return fitted_controller(spec, out)
+    return ctrl, None
+
+
+# ---------------------------------------------------------------------------- episodes
 
 def run_episode(env: PSP3Env, controller: controllers.Controller, seed: int) -> Episode:
-    """Drive one episode from ``env.reset(seed=seed)`` to its end.
+    """Drive one episode from ``env.reset(seed=seed)`` to its end, timing every control step.
 
     The step time is the wall time of ``predict``; for a model-based controller it also
-    includes evaluating the exact ``M, C, G`` at the observed state and their Eq. 17
+    includes evaluating the nominal ``M, C, G`` at the observed state and their Eq. 17
     perturbation (the work the env does for it; the controller acts on the env's own
     noisy model ``info["model"]``). One untimed call before the episode warms up
     compiled code and caches, as a real-time loop would.
@@ -123,30 +259,112 @@ def run_episode(env: PSP3Env, controller: controllers.Controller, seed: int) -> 
                    torque_width=width, terminated=bool(terminated))
 
 
+def run_batch_episode(env: PSP3VectorEnv, controller: controllers.Controller, seeds: Sequence[int]) -> list[Episode]:
+    """Drive the copies of ``env`` (copy ``i`` reset with ``seeds[i]``) in lockstep until every
+    episode has ended; ``controller`` acts on the whole batch (see ``Controller.stack``).
+    Each copy's episode is cut where it ended (its later, auto-reset steps are ignored).
+    No step time is measured (it would be the whole batch's)."""
+    obs, info = env.reset(seed=list(seeds))
+    controller.reset()
+    n, steps = len(seeds), env.sim.max_steps
+    tip, tip_ref, q, q_ref, tau = (np.empty((steps, n, 3)) for _ in range(5))
+    tip_error = np.empty((steps, n))
+    width = None
+    length = np.zeros(n, dtype=np.int64)
+    alive = np.ones(n, dtype=bool)
+    for t in range(steps):
+        action, _ = controller.predict(obs, model=info["model"])
+        w = getattr(controller, "torque_width", None)
+        if w is not None:
+            width = np.empty((steps, n, 3)) if width is None else width
+            width[t] = w
+        obs, _, terminated, truncated, info = env.step(action)
+        tip[t], tip_ref[t], tip_error[t], tau[t] = info["tip"], info["tip_ref"], info["tip_error"], info["tau"]
+        q[t], q_ref[t] = obs[:, 0:3], obs[:, 6:9]
+        length[alive] += 1
+        ended = alive & (terminated | truncated)
+        alive &= ~ended
+        if not alive.any():
+            break
+    episodes = []
+    for i in range(n):
+        k = length[i]
+        episodes.append(Episode(tip[:k, i], tip_ref[:k, i], tip_error[:k, i], q[:k, i], q_ref[:k, i], tau[:k, i],
+                                step_time=None, torque_width=None if width is None else width[:k, i],
+                                terminated=bool(k < steps)))
+    return episodes
+
+
+# ---------------------------------------------------------------------------- records
+
+def new_record(spec: RunSpec) -> dict:
+    """The record of ``spec`` before it ran."""
+    return {**spec.to_record(), "key": spec.key, "fingerprint": fingerprint(spec), "status": "ok", "error": None,
+            "steps": None, "terminated": None, **dict.fromkeys(MEASURES), "wall_time_s": None, "batch_size": 1,
+            "config": None, "model": None, "warnings": []}
+
+
+def _finish(record: dict, episode: Episode, config: dict, note: dict | None, caught, out: Path, trace: bool) -> dict:
+    record.update(summarize(episode), steps=len(episode.tip_error), terminated=episode.terminated, config=config,
+                  model=note)
+    record["warnings"] = sorted(set((note or {}).get("warnings", [])) | {f"{w.category.__name__}: {w.message}"
+                                                                         for w in caught})
+    if trace:
+        storage.save_trace(out, record["key"], episode.tip, episode.tip_ref)
+    return record
+
+
 def execute(spec: RunSpec, out: Path, trace: bool = False) -> dict:
-    """Run ``spec`` and return its record: the spec, ``key``, ``status`` (``"ok"`` or
-    ``"error"`` with the traceback in ``error``; an error never propagates), ``steps``,
-    ``terminated``, the measures, ``wall_time_s``, the controller config, the fuzzy
-    model note and the warnings raised. With ``trace`` the tip path is stored too."""
+    """Run ``spec`` alone in a ``PSP3Env`` (step times measured) and return its record:
+    the spec, ``key``, ``fingerprint``, ``status`` (``"ok"`` or ``"error"`` with the
+    traceback in ``error``; an error never propagates), ``steps``, ``terminated``, the
+    measures, ``wall_time_s``, the controller config, the model note and the warnings.
+    With ``trace`` the tip path is stored too."""
     out = Path(out)
-    record = {**dataclasses.asdict(spec), "key": spec.key, "status": "ok", "error": None, "steps": None,
-              "terminated": None, **dict.fromkeys(MEASURES), "wall_time_s": None, "config": None, "model": None,
-              "warnings": []}
+    record = new_record(spec)
     start = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            ctrl = controllers.make(spec.controller, **({"method": spec.method} if spec.method else {}))
-            if ctrl.requires_fit:
-                ctrl, record["model"] = fuzzy_controller(spec, out)
-            env = PSP3Env(noise_level=spec.noise, reference=spec.make_reference())
-            episode = run_episode(env, ctrl, spec.seed)
-            record.update(summarize(episode), steps=len(episode.tip_error), terminated=episode.terminated,
-                          config=ctrl.config())
-            if trace:
-                storage.save_trace(out, spec.key, episode.tip, episode.tip_ref)
+            ctrl, note = build_controller(spec, out)
+            episode = run_episode(PSP3Env(**spec.env_kwargs()), ctrl, spec.seed)
+            _finish(record, episode, ctrl.config(), note, caught, out, trace)
         except Exception:  # a failed run is recorded, never lost with the others
             record.update(status="error", error=traceback.format_exc())
-    record["warnings"] = sorted({f"{w.category.__name__}: {w.message}" for w in caught})
     record["wall_time_s"] = time.perf_counter() - start
     return record
+
+
+def execute_batch(specs: Sequence[RunSpec], out: Path, trace: bool = False) -> list[dict]:
+    """Run the ``specs`` of one setting (they differ only in the seed) as one batched episode
+    and return their records, each as :func:`execute` would give it but for the step-time
+    measures (None) and ``wall_time_s`` (the batch's), with ``batch_size``. If the batch
+    fails every record has status ``"error"``."""
+    out = Path(out)
+    settings = {dataclasses.replace(s, seed=0) for s in specs}
+    if len(settings) != 1 or any(s.timing for s in specs):
+        raise ValueError("a batch holds the seeds of one setting, without timing runs")
+    records = [new_record(spec) for spec in specs]
+    for record in records:
+        record["batch_size"] = len(specs)
+    start = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            first = build_controller(specs[0], out)
+            # a controller that learns nothing is the same for every seed: make it once
+            built = [first] + [build_controller(spec, out) if first[0].requires_fit else first for spec in specs[1:]]
+            ctrls = [c for c, _ in built]
+            stacked = type(ctrls[0]).stack(ctrls)
+            env = PSP3VectorEnv(num_envs=len(specs), **specs[0].env_kwargs())
+            episodes = run_batch_episode(env, stacked, [spec.seed for spec in specs])
+            for record, episode, (ctrl, note) in zip(records, episodes, built):
+                _finish(record, episode, ctrl.config(), note, caught, out, trace)
+        except Exception:
+            error = traceback.format_exc()
+            for record in records:
+                record.update(status="error", error=error)
+    wall = time.perf_counter() - start
+    for record in records:
+        record["wall_time_s"] = wall
+    return records

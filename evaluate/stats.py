@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import json
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 from scipy import stats
 
 from evaluate.measures import MEASURES, performance
 
-GROUP_FIELDS = ("controller", "method", "noise", "reference", "timing")
+GROUP_FIELDS = ("controller", "method", "noise", "reference", "duration", "timing", "model_error", "payload", "plant",
+                "params", "fit")
 """Run fields that define a setting; the runs of a setting differ only by their seed."""
 
 
@@ -29,8 +31,12 @@ def interval(values: Iterable[float], confidence: float = 0.95) -> dict:
     return {"n": n, "mean": mean, "std": std, "ci_low": mean - half, "ci_high": mean + half}
 
 
+def _hashable(value):
+    return json.dumps(value, sort_keys=True) if isinstance(value, (dict, list)) else value
+
+
 def _setting(record: dict) -> tuple:
-    return tuple(record[f] for f in GROUP_FIELDS)
+    return tuple(_hashable(record.get(f)) for f in GROUP_FIELDS)
 
 
 def aggregate(records: Sequence[dict]) -> list[dict]:
@@ -42,10 +48,10 @@ def aggregate(records: Sequence[dict]) -> list[dict]:
     for record in records:
         groups.setdefault(_setting(record), []).append(record)
     out = []
-    for setting, runs in groups.items():
+    for runs in groups.values():
         ok = [r for r in runs if r["status"] == "ok"]
         out.append({
-            **dict(zip(GROUP_FIELDS, setting)),
+            **{f: runs[0].get(f) for f in GROUP_FIELDS},
             "n_runs": len(runs), "n_ok": len(ok), "n_terminated": sum(bool(r["terminated"]) for r in ok),
             "failed": [r["key"] for r in runs if r["status"] != "ok"],
             "measures": {m: interval(r[m] for r in ok if r[m] is not None) for m in MEASURES},
@@ -53,20 +59,27 @@ def aggregate(records: Sequence[dict]) -> list[dict]:
     return out
 
 
-def performance_by_seed(records: Sequence[dict], t1: str = "t1-fctc", t2: str = "it2-fctc") -> list[dict]:
-    """Eq. 18 of ``t2`` vs ``t1`` per (method, noise, reference): computed for every seed
-    both ran successfully, then summarised with :func:`interval` (%)."""
-    sae = {(r["controller"], r["method"], r["noise"], r["reference"], r["seed"]): r["sae"]
-           for r in records if r["status"] == "ok" and not r["timing"]}
-    pairs: dict[tuple, list[tuple[int, float]]] = {}
-    for (name, method, noise, reference, seed), value in sae.items():
-        other = sae.get((t2, method, noise, reference, seed))
-        if name == t1 and other is not None:
-            pairs.setdefault((method, noise, reference), []).append((seed, performance(value, other)))
+def pair_setting(record: dict) -> tuple:
+    """The setting of ``record`` without the controller: what a T1 and an IT2 run must share to be paired."""
+    return tuple(_hashable(record.get(f)) for f in GROUP_FIELDS if f != "controller")
+
+
+def performance_by_seed(records: Sequence[dict], t1: str = "t1-fctc", t2: str = "it2-fctc",
+                        pair: Callable[[dict], tuple] = pair_setting) -> list[dict]:
+    """Eq. 18 of ``t2`` vs ``t1`` per setting: computed for every seed both ran successfully
+    in settings with the same ``pair(record)``, then summarised with :func:`interval` (%).
+    Each entry has the IT2 run's setting fields, ``seeds``, ``values`` and the interval."""
+    ok = [r for r in records if r["status"] == "ok" and not r["timing"]]
+    t1_sae = {(pair(r), r["seed"]): r["sae"] for r in ok if r["controller"] == t1}
+    groups: dict[tuple, tuple[dict, list[tuple[int, float]]]] = {}
+    for r in ok:
+        if r["controller"] != t2 or (pair(r), r["seed"]) not in t1_sae:
+            continue
+        entry = groups.setdefault(_setting(r), ({f: r.get(f) for f in GROUP_FIELDS if f != "controller"}, []))
+        entry[1].append((r["seed"], performance(t1_sae[pair(r), r["seed"]], r["sae"])))
     out = []
-    for (method, noise, reference), values in sorted(pairs.items(), key=lambda kv: (kv[0][0], kv[0][1])):
+    for setting, values in groups.values():
         values.sort()
-        out.append({"method": method, "noise": noise, "reference": reference,
-                    "seeds": [s for s, _ in values], "values": [v for _, v in values],
+        out.append({**setting, "seeds": [s for s, _ in values], "values": [v for _, v in values],
                     **interval(v for _, v in values)})
-    return out
+    return sorted(out, key=lambda e: (str(e["method"]), e["noise"], e["model_error"], e["payload"]))

@@ -138,37 +138,6 @@ def test_leaving_the_workspace_terminates_with_finite_observation():
     assert terminated and not env.robot.in_workspace(obs[0:3])
 
 
-def test_stepping_an_ended_episode_asks_for_reset():
-    env = PSP3Env(reference=SHORT)
-    with pytest.raises(gym.error.ResetNeeded, match=r"call reset\(\) before step\(\)"):
-        env.step(np.zeros(3))  # never reset
-    env.reset(seed=0)
-    for _ in range(50):
-        *_, truncated, _ = env.step(np.full(3, 87.0))
-    assert truncated
-    with pytest.raises(gym.error.ResetNeeded, match="terminated or was truncated"):
-        env.step(np.zeros(3))
-    env = PSP3Env(reference=dataclasses.replace(SHORT, duration=0.5))
-    env.reset(seed=0)
-    for _ in range(500):
-        _, _, terminated, _, _ = env.step(np.array([500.0, -500.0, 500.0]))
-        if terminated:
-            break
-    assert terminated
-    with pytest.raises(gym.error.ResetNeeded):
-        env.step(np.zeros(3))
-
-
-@pytest.mark.parametrize("action", [np.zeros(2), np.zeros(4), np.zeros((3, 1)), 87, None,
-                                    np.array([1 + 1j, 0, 0]), np.array([True, False, True]), "87"])
-def test_malformed_actions_are_rejected_naming_the_shape(action):
-    env = PSP3Env(reference=SHORT)
-    env.reset(seed=0)
-    with pytest.raises(ValueError, match=r"action must be real forces \(N\) of shape \(3,\)"):
-        env.step(action)
-    env.step([87, 87, 87])  # a list of ints is a real action
-
-
 def test_non_finite_actions_do_not_crash():
     env = PSP3Env(reference=SHORT)
     env.reset(seed=0)

@@ -16,12 +16,14 @@ from joblib._parallel_backends import ThreadingBackend
 from scipy import stats as sps
 
 from controllers.fuzzy_ctc import record_training_data
-from evaluate import experiments, runner, storage
+from evaluate import execution, experiments, runner, storage
 from evaluate import report as report_module
 from evaluate.cli import main
-from evaluate.experiments import Job, Settings, control_surface, execute_jobs
+from evaluate.execution import Job, execute_jobs
+from evaluate.experiments import control_surface
 from evaluate.measures import Episode, performance, rms, sae, summarize
-from evaluate.runner import RunSpec, execute, fuzzy_controller
+from evaluate.plan import Settings
+from evaluate.runner import RunSpec, execute, execute_batch, fitted_controller
 from evaluate.stats import aggregate, interval, performance_by_seed
 from psp3_gym.env import PSP3Env
 from psp3_gym.references import ellipse
@@ -61,6 +63,8 @@ def test_summarize_hand_episode():
     assert m["step_time_max_ms"] == pytest.approx(3.0)
     assert m["torque_width_mean"] == pytest.approx(5.0)
     assert summarize(episode._replace(torque_width=None))["torque_width_mean"] is None
+    untimed = summarize(episode._replace(step_time=None))
+    assert untimed["step_time_median_ms"] is None and untimed["sae"] == pytest.approx(0.004)
 
 
 # ---------------------------------------------------------------------------- statistics
@@ -77,9 +81,9 @@ def test_interval_matches_scipy():
     assert interval([])["mean"] is None
 
 
-def _record(controller, method, noise, seed, sae_value, status="ok"):
-    spec = RunSpec(controller, method, noise, seed)
-    return {**dataclasses.asdict(spec), "key": spec.key, "status": status, "terminated": False,
+def _record(controller, method, noise, seed, sae_value, status="ok", **fields):
+    spec = RunSpec.make(controller, method, noise, seed, **fields)
+    return {**spec.to_record(), "key": spec.key, "status": status, "terminated": False,
             "sae": sae_value, "joint_sae": None, "mean_tip_error_mm": None, "max_tip_error_mm": None,
             "rms_force": None, "step_time_median_ms": None, "step_time_p99_ms": None, "step_time_max_ms": None,
             "torque_width_mean": None}
@@ -102,8 +106,10 @@ def test_performance_pairs_seeds_then_aggregates():
     records = [_record("t1-fctc", "max", 0.25, 0, 2.0), _record("it2-fctc", "max", 0.25, 0, 1.5),
                _record("t1-fctc", "max", 0.25, 1, 4.0), _record("it2-fctc", "max", 0.25, 1, 2.0),
                _record("t1-fctc", "max", 0.25, 2, 4.0),  # no IT2 partner: not paired
-               _record("t1-fctc", "mean", 0.25, 0, 1.0), _record("it2-fctc", "mean", 0.25, 0, 1.1)]
+               _record("t1-fctc", "mean", 0.25, 0, 1.0), _record("it2-fctc", "mean", 0.25, 0, 1.1),
+               _record("it2-fctc", "max", 0.25, 1, 9.0, model_error=0.1)]  # another plant: no T1 partner
     by_method = {p["method"]: p for p in performance_by_seed(records)}
+    assert len(performance_by_seed(records)) == 2
     assert by_method["max"]["seeds"] == [0, 1] and by_method["max"]["values"] == pytest.approx([25.0, 50.0])
     assert by_method["max"]["mean"] == pytest.approx(37.5)
     low, high = sps.t.interval(0.95, 1, loc=37.5, scale=sps.sem([25.0, 50.0]))
@@ -133,7 +139,7 @@ SHORT = 0.05  # s: 50 control steps
 
 
 def test_run_sae_is_the_sum_of_the_envs_post_step_tip_errors(tmp_path):
-    spec = RunSpec("ctc", None, 0.25, 3, duration=SHORT)
+    spec = RunSpec.make("ctc", None, 0.25, 3, duration=SHORT)
     record = execute(spec, tmp_path)
     assert record["status"] == "ok" and record["steps"] == 50 and record["terminated"] is False
     env = PSP3Env(noise_level=0.25, reference=dataclasses.replace(ellipse(), duration=SHORT))
@@ -166,44 +172,120 @@ def test_ctc_step_time_includes_evaluating_the_model(tmp_path, monkeypatch):
         self.robot.dynamics = slow
 
     monkeypatch.setattr(PSP3Env, "__init__", slow_robot)
-    ctc = execute(RunSpec("ctc", None, 0.25, 0, duration=0.02), tmp_path)
-    pd = execute(RunSpec("pd", None, 0.25, 0, duration=0.02), tmp_path)
+    ctc = execute(RunSpec.make("ctc", None, 0.25, 0, duration=0.02), tmp_path)
+    pd = execute(RunSpec.make("pd", None, 0.25, 0, duration=0.02), tmp_path)
     assert ctc["status"] == pd["status"] == "ok"
     assert ctc["step_time_median_ms"] >= 2.0 > pd["step_time_median_ms"]
 
 
-def test_fuzzy_controller_is_trained_once_then_reused(tmp_path):
-    spec = RunSpec("it2-fctc", "max", 0.25, 1, duration=SHORT)
+BATCHED = [("pd", None, {}), ("pd-g", None, {"model_error": 0.1}), ("ctc", None, {"payload": 1.0}),
+           ("t1-fctc", "max", {}), ("it2-fctc", "mean", {"model_error": 0.05})]
+
+
+@pytest.mark.parametrize("controller, method, plant", BATCHED)
+def test_batched_seeds_give_the_runs_of_the_one_episode_loop(tmp_path, controller, method, plant):
+    specs = [RunSpec.make(controller, method, 0.25, seed, duration=0.2, **plant) for seed in (0, 3, 4)]
+    batch = execute_batch(specs, tmp_path / "batch")
+    assert all(r["status"] == "ok" for r in batch), batch[0]["error"]
+    for record, spec in zip(batch, specs):
+        alone = execute(spec, tmp_path / "alone")
+        assert record["key"] == alone["key"] and record["fingerprint"] == alone["fingerprint"]
+        for measure in ("sae", "joint_sae", "max_tip_error_mm", "rms_force", "torque_width_mean"):
+            assert record[measure] == pytest.approx(alone[measure], rel=1e-12, abs=0), measure
+        assert record["step_time_median_ms"] is None and record["batch_size"] == 3
+    assert len({r["sae"] for r in batch}) == 3  # the seeds really differ (noise, plant or training)
+
+
+def test_a_batch_holds_one_setting():
+    with pytest.raises(ValueError, match="the seeds of one setting"):
+        execute_batch([RunSpec.make("pd", None, 0.0, 0), RunSpec.make("ctc", None, 0.0, 1)], ".")
+
+
+def test_fitted_controller_is_trained_once_then_reused(tmp_path):
+    spec = RunSpec.make("it2-fctc", "max", 0.25, 1, duration=SHORT)
     first = execute(spec, tmp_path)
     path = runner.model_path(tmp_path, spec)
     assert first["status"] == "ok" and first["model"]["trained"] and path.exists()
     assert first["config"]["training"]["training_noise"] == 0.25 and first["config"]["training"]["seed"] == 1
+    assert "UnreachedRulesWarning" in " ".join(first["warnings"]) and "rules reached" in first["model"]["rules"]
     mtime = path.stat().st_mtime_ns
     second = execute(spec, tmp_path)
     assert second["model"]["trained"] is False and path.stat().st_mtime_ns == mtime
     assert second["sae"] == first["sae"]
+    # the facts of the fit travel with the model into every run that uses it
+    assert second["model"]["rules"] == first["model"]["rules"] and second["warnings"] == first["warnings"]
+    # a plant with model error uses the same fitted model (training knows the nominal model only)
+    third = execute(dataclasses.replace(spec, model_error=0.1), tmp_path)
+    assert third["model"]["trained"] is False and third["model"]["file"] == first["model"]["file"]
 
 
-def test_unreadable_cached_model_is_retrained(tmp_path):
-    spec = RunSpec("t1-fctc", "mean", 0.0, 0, duration=SHORT)
+def test_unreadable_or_changed_model_file_is_refitted(tmp_path):
+    spec = RunSpec.make("t1-fctc", "mean", 0.0, 0, duration=SHORT)
+    first = execute(spec, tmp_path)
     path = runner.model_path(tmp_path, spec)
-    path.parent.mkdir(parents=True)
-    path.write_bytes(b"not a model")
+    path.write_bytes(path.read_bytes()[:100])  # truncated
     record = execute(spec, tmp_path)
     assert record["status"] == "ok" and record["model"]["trained"]
-    assert any("unreadable" in w and "retraining" in w for w in record["warnings"])
+    assert any("unreadable" in w and "refitting" in w for w in record["warnings"])
+    assert record["sae"] == first["sae"]
 
 
 @pytest.mark.filterwarnings("ignore::controllers.rule_learning.UnreachedRulesWarning")
 def test_control_surface_spans_the_training_domain(tmp_path):
-    spec = RunSpec("it2-fctc", "max", 0.25, 0, duration=0.2)
-    ctrl, _ = fuzzy_controller(spec, tmp_path)
+    spec = RunSpec.make("it2-fctc", "max", 0.25, 0, duration=0.2)
+    ctrl, _ = fitted_controller(spec, tmp_path)
     X, _ = record_training_data(spec.make_reference(), 0.25, 0)
     x, y, lower, mid, upper = control_surface(ctrl, 20, points=5)
     assert (x.min(), x.max()) == pytest.approx((X[:, 0].min(), X[:, 0].max()), rel=1e-9)
     assert (y.min(), y.max()) == pytest.approx((X[:, 1].min(), X[:, 1].max()), rel=1e-9)
     assert np.all(lower <= mid) and np.all(mid <= upper) and np.all(upper - lower > 0)
     assert 70 < mid.mean() < 100  # g31, N: about a third of the moving weight
+
+
+# ---------------------------------------------------------------------------- content keys
+
+def test_run_keys_name_the_setting_and_fingerprints_cover_the_controller(tmp_path, monkeypatch):
+    base = RunSpec.make("it2-fctc", "max", 0.25, 2, duration=0.1)
+    assert base.key == "it2-fctc-max-ellipse-d0.1-a0.25-s2"
+    varied = RunSpec.make("it2-fctc", "max", 0.25, 2, duration=0.1, model_error=0.05, payload=0.5,
+                          params={"spread_factor": 2.0})
+    assert varied.key == "it2-fctc-max-ellipse-d0.1-a0.25-b0.05-p0.5-spread_factor2-s2"
+    prints = {runner.fingerprint(s) for s in (base, varied, dataclasses.replace(base, seed=3))}
+    assert len(prints) == 3
+    before = runner.fingerprint(base)
+    monkeypatch.setattr(runner, "__version__", "99.0")
+    assert runner.fingerprint(base) != before  # another psp3 version: another run
+
+
+def test_a_stored_run_is_reused_only_while_its_fingerprint_matches(tmp_path, monkeypatch):
+    jobs = [Job(RunSpec.make("ctc", None, 0.25, s, duration=SHORT)) for s in (0, 1)]
+    records, tally = execute_jobs(jobs, tmp_path, n_jobs=1)
+    assert (tally.computed, tally.reused, tally.failed) == (2, 0, 0)
+    records, tally = execute_jobs(jobs, tmp_path, n_jobs=1)
+    assert (tally.computed, tally.reused) == (0, 2)
+    monkeypatch.setattr(runner, "__version__", "99.0")
+    records, tally = execute_jobs(jobs, tmp_path, n_jobs=1)
+    assert (tally.computed, tally.reused) == (2, 0)
+    assert all(storage.load_run(tmp_path, j.spec.key)["fingerprint"] == runner.fingerprint(j.spec) for j in jobs)
+
+
+def test_a_retrained_rl_model_is_a_new_run(tmp_path, monkeypatch):
+    """The fingerprint of a prefix-loaded controller covers the files of its folder."""
+    import controllers
+
+    folder = tmp_path / "agent"
+    folder.mkdir()
+    (folder / "weights.bin").write_bytes(b"first")
+    controllers.register("test-file:", entry_point=lambda path: controllers.make("pd"))
+    try:
+        spec = RunSpec.make(f"test-file:{folder}", None, 0.0, 0, duration=SHORT)
+        first = runner.fingerprint(spec)
+        (folder / "weights.bin").write_bytes(b"second")
+        runner._controller_identity.cache_clear()
+        assert runner.fingerprint(spec) != first
+    finally:
+        controllers.registry._SPECS.pop("test-file:")
+        runner._controller_identity.cache_clear()
 
 
 # ---------------------------------------------------------------------------- resume
@@ -220,72 +302,75 @@ def _mtimes(folder):
 def test_interrupted_run_resumes_without_redoing_finished_work(tmp_path, monkeypatch):
     calls = []
 
-    def interrupt_fifth(spec, out, trace=False):
-        if len(calls) == 4:
+    def interrupt_third(specs, out, trace=False):
+        if len(calls) == 2:
             raise KeyboardInterrupt
-        calls.append(spec.key)
-        return execute(spec, out, trace)
+        calls.append([s.key for s in specs])
+        return execute_batch(specs, out, trace)
 
-    monkeypatch.setattr(experiments, "execute", interrupt_fifth)
+    monkeypatch.setattr(execution, "execute_batch", interrupt_third)
     with pytest.raises(KeyboardInterrupt):
         _table2(tmp_path)
     runs = tmp_path / "runs"
-    assert sorted(p.stem for p in runs.iterdir()) == sorted(calls)
+    assert sorted(p.stem for p in runs.iterdir()) == sorted(k for batch in calls for k in batch)
     assert not (tmp_path / "results.json").exists()
     finished = _mtimes(runs)
 
-    def counting(spec, out, trace=False):
-        calls.append(spec.key)
-        return execute(spec, out, trace)
+    def counting(specs, out, trace=False):
+        calls.append([s.key for s in specs])
+        return execute_batch(specs, out, trace)
 
-    monkeypatch.setattr(experiments, "execute", counting)
+    monkeypatch.setattr(execution, "execute_batch", counting)
     calls.clear()
-    _table2(tmp_path)
-    assert len(calls) == 4 and not set(calls) & {k[:-5] for k in finished}
+    assert _table2(tmp_path) == 0
+    assert len(calls) == 2 and not {k for batch in calls for k in batch} & {k[:-5] for k in finished}
     assert all(_mtimes(runs)[name] == mtime for name, mtime in finished.items())
     results = json.loads((tmp_path / "results.json").read_text())
     assert len(results["runs"]) == 8 and all(r["status"] == "ok" for r in results["runs"])
+    assert results["tally"] == {"computed": 4, "reused": 4, "failed": 0}
 
-    # A deleted run is the only work redone, and its trained model is reused.
+    # A deleted run is the only work redone, its fitted model is reused and its facts kept.
     models = _mtimes(tmp_path / "models")
     lost = "t1-fctc-max-ellipse-d0.1-a0.25-s1"
+    before = storage.load_run(tmp_path, lost)
     (runs / f"{lost}.json").unlink()
     calls.clear()
     _table2(tmp_path)
-    assert calls == [lost]
+    assert calls == [[lost]]
     assert _mtimes(tmp_path / "models") == models
-    assert storage.load_run(tmp_path, lost)["model"]["trained"] is False
+    redone = storage.load_run(tmp_path, lost)
+    assert redone["model"]["trained"] is False and redone["model"]["rules"] == before["model"]["rules"]
+    assert redone["warnings"] == before["warnings"] != []
 
 
-def test_crash_in_one_run_is_recorded_and_redone_on_rerun(tmp_path, monkeypatch):
-    episode = runner.run_episode
+def test_crash_in_one_batch_is_recorded_exits_1_and_is_redone_on_rerun(tmp_path, monkeypatch, capsys):
+    episode = runner.run_batch_episode
 
-    def crash_one(env, controller, seed):
-        if controller.name == "t1-fctc" and seed == 1 and env.sim.noise_level == 0.25:
+    def crash_one(env, controller, seeds):
+        if controller.name == "t1-fctc" and env.sim.noise_level == 0.25:
             raise RuntimeError("simulated crash")
-        return episode(env, controller, seed)
+        return episode(env, controller, seeds)
 
-    monkeypatch.setattr(runner, "run_episode", crash_one)
-    _table2(tmp_path)
+    monkeypatch.setattr(runner, "run_batch_episode", crash_one)
+    assert _table2(tmp_path) == 1
+    assert "8 runs: 8 computed, 0 reused, 2 failed" in capsys.readouterr().out
     results = json.loads((tmp_path / "results.json").read_text())
     status = {r["key"]: r["status"] for r in results["runs"]}
-    crashed = "t1-fctc-max-ellipse-d0.1-a0.25-s1"
-    assert status.pop(crashed) == "error" and set(status.values()) == {"ok"}
-    assert "simulated crash" in storage.read_json(storage.run_path(tmp_path, crashed))["error"]
+    crashed = ["t1-fctc-max-ellipse-d0.1-a0.25-s0", "t1-fctc-max-ellipse-d0.1-a0.25-s1"]
+    assert [status.pop(k) for k in crashed] == ["error", "error"] and set(status.values()) == {"ok"}
+    assert "simulated crash" in storage.read_json(storage.run_path(tmp_path, crashed[1]))["error"]
     entry = next(e for e in results["experiments"]["table2"]["aggregates"]
                  if e["controller"] == "t1-fctc" and e["noise"] == 0.25)
-    assert entry["failed"] == [crashed] and entry["n_ok"] == 1
-    assert crashed in (tmp_path / "report.md").read_text()
+    assert entry["failed"] == crashed and entry["n_ok"] == 0
+    assert crashed[0] in (tmp_path / "report.md").read_text()
     with open(tmp_path / "results.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert len(rows) == 8 and [r["error"] for r in rows if r["status"] == "error"] == ["RuntimeError: simulated crash"]
+    assert len(rows) == 8 and [r["error"] for r in rows if r["status"] == "error"] == ["RuntimeError: simulated crash"] * 2
 
-    monkeypatch.setattr(runner, "run_episode", episode)
-    calls = []
-    monkeypatch.setattr(experiments, "execute", lambda spec, out, trace=False: calls.append(spec.key) or
-                        execute(spec, out, trace))
-    _table2(tmp_path)
-    assert calls == [crashed] and storage.load_run(tmp_path, crashed)["status"] == "ok"
+    monkeypatch.setattr(runner, "run_batch_episode", episode)
+    assert _table2(tmp_path) == 0
+    assert "8 runs: 2 computed, 6 reused, 0 failed" in capsys.readouterr().out
+    assert storage.load_run(tmp_path, crashed[0])["status"] == "ok"
 
 
 # ---------------------------------------------------------------------------- parallel backends
@@ -299,26 +384,28 @@ def test_runs_use_the_configured_joblib_backend(tmp_path):
             return super().configure(*args, **kwargs)
 
     joblib.register_parallel_backend("counting", CountingBackend)
-    jobs = [Job(spec) for spec in Settings(("pd", "ctc"), noise=(0.25,), seeds=(0, 1), duration=0.02).specs()]
+    jobs = [Job(spec) for spec in Settings(("pd", "ctc"), noise=(0.0, 0.25), seeds=(0, 1), duration=0.02).specs()]
     with joblib.parallel_config(backend="counting"):
-        parallel = execute_jobs(jobs, tmp_path / "a", n_jobs=2)
-    serial = execute_jobs(jobs, tmp_path / "b", n_jobs=1)
+        parallel, _ = execute_jobs(jobs, tmp_path / "a", n_jobs=2)
+    serial, _ = execute_jobs(jobs, tmp_path / "b", n_jobs=1)
     assert used and list(parallel) == list(serial) == [job.spec.key for job in jobs]
     assert [r["sae"] for r in parallel.values()] == [r["sae"] for r in serial.values()]
-    assert len(list((tmp_path / "a" / "runs").iterdir())) == 4
+    assert len(list((tmp_path / "a" / "runs").iterdir())) == 8
 
 
 # ---------------------------------------------------------------------------- command line
 
 def test_all_writes_every_file(tmp_path):
     out = tmp_path / "all"
-    assert main(["all", "--duration", "0.2", "--seeds", "1", "--jobs", "1", "--out", str(out)]) == 0
+    (out).mkdir()
+    (out / "stale.png").write_bytes(PNG_SIGNATURE)  # a figure of an earlier command
+    assert main(["all", "--duration", "0.2", "--seeds", "1", "--jobs", "2", "--out", str(out)]) == 0
     results = json.loads((out / "results.json").read_text())
     assert results["schema"] == experiments.SCHEMA and results["command"] == "all"
-    assert set(results["experiments"]) == {"table2", "sweep", "timing", "paths", "surfaces"}
+    assert set(results["experiments"]) == {"table2", "sweep", "timing", "paths", "surfaces", "mismatch", "claims"}
     assert {"numpy", "scipy", "psp3", "python"} <= set(results["versions"])
     keys = [r["key"] for r in results["runs"]]
-    assert len(keys) == len(set(keys)) == 2 + 11 * 5 + 6 and all(r["status"] == "ok" for r in results["runs"])
+    assert len(keys) == len(set(keys)) and all(r["status"] == "ok" for r in results["runs"])
     sweep = results["experiments"]["sweep"]
     assert sorted({e["noise"] for e in sweep["aggregates"]}) == list(experiments.SWEEP_NOISE)
     assert len(sweep["performance"]) == 22
@@ -328,36 +415,47 @@ def test_all_writes_every_file(tmp_path):
         t2 = by_key[f"it2-fctc-{p['method']}-ellipse-d0.2-a{p['noise']:g}-s0"]["sae"]
         assert p["values"] == pytest.approx([(t1 - t2) / t1 * 100])
     timing = results["experiments"]["timing"]
-    assert all(by_key[k]["timing"] for k in timing["runs"]) and len(timing["runs"]) == 6
+    assert all(by_key[k]["timing"] for k in timing["runs"]) and len(timing["runs"]) == 7
+    assert all(by_key[k]["step_time_p99_ms"] > 0 for k in timing["runs"])
+    mismatch = results["experiments"]["mismatch"]
+    assert {e["model_error"] for e in mismatch["aggregates"]} == set(experiments.mismatch.BETAS)
+    assert {e["payload"] for e in mismatch["aggregates"]} == set(experiments.mismatch.PAYLOADS)
+    assert [c["claim"] for c in results["experiments"]["claims"]["claims"]] == list(range(1, 8))
     rows = (out / "results.csv").read_text().splitlines()
     assert len(rows) == 1 + len(keys) and rows[0].startswith("key,controller,method,noise,seed")
     report = (out / "report.md").read_text()
-    for heading in ("Table 2", "Table 3", "Fig. 12", "Figs. 9-10", "Fig. 11", "255 ms", "full ellipse only"):
+    for heading in ("Table 2", "Table 3", "Fig. 12", "Figs. 9-10", "Fig. 11", "255 ms", "full ellipse only",
+                    "Structural uncertainty", "The paper's claims over 1 seeds"):
         assert heading in report
-    assert "0.5354" not in report  # the paper's Table 2 is for the full 4 s ellipse
+    assert "0.5354" not in report.split("Structural uncertainty")[0]  # the paper's Table 2 is for the full ellipse
     results["experiments"]["table2"]["settings"]["duration"] = None
     full = report_module.render(results)
     assert all(f"{v:.4f}" in full for v in report_module.PAPER_TABLE2.values())
     figures = [f for e in results["experiments"].values() for f in e.get("figures", [])]
     assert sorted(figures) == sorted(["sweep.png", "surfaces-max.png", "surfaces-mean.png", "paths-a0-max.png",
-                                      "paths-a0-mean.png", "paths-a0.25-max.png", "paths-a0.25-mean.png"])
+                                      "paths-a0-mean.png", "paths-a0.25-max.png", "paths-a0.25-mean.png",
+                                      "mismatch.png"])
     for name in figures:
         data = (out / name).read_bytes()
         assert data.startswith(PNG_SIGNATURE) and len(data) > 10_000 and f"]({name})" in report
-    assert not list(out.rglob("*.tmp"))
+    assert not (out / "stale.png").exists() and not list(out.rglob("*.tmp"))
 
 
 BAD_ARGUMENTS = [
     (["table2", "--controllers", "pd,lqr"], "unknown controller 'lqr'; registered: pd, ctc, t1-fctc, it2-fctc"),
-    (["table2", "--controllers", "rl:/nonexistent/model.zip"], "cannot use controller 'rl:/nonexistent/model.zip': no RL model at"),
-    (["sweep", "--noise", "0,1.5"], "numbers in [0, 1]"),
-    (["table2", "--noise", "low"], "numbers in [0, 1]"),
+    (["table2", "--controllers", "rl:/nonexistent/model.zip"],
+     "cannot use controller 'rl:/nonexistent/model.zip': no RL model at"),
+    (["sweep", "--noise", "0,1.5"], "noise levels must be comma-separated numbers in [0, 1]"),
+    (["table2", "--noise", "low"], "noise levels must be comma-separated numbers in [0, 1]"),
+    (["table2", "--model-error", "0,0.6"], "structural errors must be comma-separated numbers in [0, 0.5]"),
+    (["mismatch", "--payload", "-1"], "payloads must be comma-separated numbers in [0, 1000]"),
     (["table2", "--methods", "max,median"], "max and/or mean"),
     (["table2", "--seeds", "0"], "integer >= 1"),
     (["table2", "--duration", "0.0005"], "multiple of the 1 ms control period"),
     (["table2", "--reference", "circle"], "ellipse"),
     (["table2", "--jobs", "0"], "non-zero integer"),
     (["tabel2"], "choose from"),
+    (["sensitivity", "--controllers", "pd"], "unrecognized arguments: --controllers"),
 ]
 
 
@@ -368,6 +466,26 @@ def test_bad_arguments_exit_2_saying_what_is_accepted(argv, accepted, capsys, tm
     assert exc.value.code == 2
     assert accepted in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
+
+
+def test_unusable_out_exits_2_before_any_work(tmp_path, capsys):
+    file = tmp_path / "file"
+    file.write_text("x")
+    with pytest.raises(SystemExit) as exc:
+        main(["table2", "--controllers", "pd", "--out", str(file)])
+    assert exc.value.code == 2 and f"--out {file} is a file, not a folder" in capsys.readouterr().err
+    unwritable = "/proc/psp3-results"  # mkdir fails there for every user, root included
+    with pytest.raises(SystemExit) as exc:
+        main(["table2", "--controllers", "pd", "--out", unwritable])
+    assert exc.value.code == 2 and f"--out {unwritable} cannot be written to" in capsys.readouterr().err
+
+
+def test_version_flag(capsys):
+    from psp3_gym import __version__
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out.strip() == f"psp3 {__version__}"
 
 
 def test_python_m_evaluate_exit_status():

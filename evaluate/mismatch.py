@@ -1,0 +1,52 @@
+"""``mismatch``: every controller on plants that differ from the nominal model it is told.
+
+Two one-dimensional sweeps from the nominal plant, at each noise level: the structural
+error ``beta`` (each mass and inertia of the plant drawn per episode within
+``+-beta``) without payload, and an unknown payload (kg) at the tool tip without
+structural error. Plus the "paper case": the plant's masses 0.14 % above the model's,
+the mismatch that turns our nearly exact CTC into the paper's Table 2 CTC at alpha = 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+from evaluate import plots
+from evaluate.execution import Job
+from evaluate.plan import Settings
+from evaluate.stats import aggregate, performance_by_seed
+
+BETAS = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2)
+"""Structural errors beta of the sweep."""
+PAYLOADS = (0.0, 0.5, 1.0, 2.0)
+"""Unknown tool-tip payloads of the sweep, kg."""
+PAPER_CASE_MASS_FACTOR = 1 / 0.9986
+"""The plant's masses over the model's in the paper case (the model 0.14 % light)."""
+PAPER_CASE = (PAPER_CASE_MASS_FACTOR,) * 3 + (1.0, 1.0)
+"""Factors of ``UNCERTAIN_FIELDS`` (block, S-joint part and star masses; the inertias unchanged)."""
+
+
+def plan(settings: Settings) -> list[Job]:
+    """The beta sweep (payload 0), the payload sweep (beta 0) and the paper case (alpha = 0)."""
+    specs = replace(settings, payload=(0.0,)).specs()
+    specs += replace(settings, model_error=(0.0,), payload=tuple(p for p in settings.payload if p != 0.0)).specs()
+    specs += replace(settings, noise=(0.0,), model_error=(0.0,), payload=(0.0,)).specs(plant=PAPER_CASE)
+    return [Job(spec) for spec in dict.fromkeys(specs)]
+
+
+def summarize(settings: Settings, records: list[dict], out: Path) -> dict:
+    """Aggregates, Eq. 18 per plant, the paper case and ``mismatch.png``."""
+    aggregates = aggregate(records)
+    plots.plot_mismatch(out / "mismatch.png", [e for e in aggregates if e["plant"] is None])
+    by_setting = {(e["controller"], e["method"], e["noise"], e["model_error"], e["payload"], tuple(e["plant"] or ())): e
+                  for e in aggregates}
+    paper_case = []
+    for e in aggregates:
+        if e["plant"] is not None:
+            nominal = by_setting.get((e["controller"], e["method"], e["noise"], 0.0, 0.0, ()))
+            paper_case.append({"controller": e["controller"], "method": e["method"], "noise": e["noise"],
+                               "sae": e["measures"]["sae"],
+                               "nominal_sae": None if nominal is None else nominal["measures"]["sae"]})
+    return {"runs": [r["key"] for r in records], "aggregates": aggregates, "performance": performance_by_seed(records),
+            "paper_case": paper_case, "paper_case_mass_factor": PAPER_CASE_MASS_FACTOR, "figures": ["mismatch.png"]}
