@@ -14,6 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from psp3_gym.robot import PSP3Robot
+from psp3_gym.validation import number
 
 HOME_Q = (0.30, 0.30, 0.30)
 """Joint positions of the home pose (level star), m."""
@@ -105,19 +106,34 @@ def figure_eight(robot: PSP3Robot | None = None, *, size=(0.015, 0.010, 0.010), 
 
 def random_smooth(robot: PSP3Robot | None = None, *, seed: int = 0, amplitude: float = 0.015,
                   harmonics: int = 3, base_period: float = 4.0, duration: float = 4.0) -> HarmonicReference:
-    """A seeded random smooth path: ``harmonics`` sinusoids with periods ``base_period / k``,
-    random phases and amplitudes decaying as ``1/k``, scaled so each axis stays within
-    ``amplitude`` (m) of home."""
+    """A seeded random smooth path from home: ``harmonics`` sinusoids with periods
+    ``base_period / k``, random phases and amplitudes decaying as ``1/k`` (each axis'
+    amplitudes sum to the same value), scaled so that over ``duration`` (s) the tip stays
+    within ``amplitude`` (m, > 0) of home: its largest distance to home is ``amplitude``
+    to within 0.1 %.
+
+    With the default robot every tip within 23 mm of home is reachable, so any seed gives a
+    valid path for ``amplitude`` up to 0.023; a larger one may make
+    :meth:`HarmonicReference.joint_trajectory` raise ValueError (tip unreachable).
+    """
     robot = robot or PSP3Robot()
+    amplitude = number("amplitude", amplitude, 0.0, low_open=True)
     rng = np.random.default_rng(seed)
     k = np.arange(1, harmonics + 1)
     amplitudes = rng.uniform(0.5, 1.0, size=(harmonics, 3)) / k[:, None]
-    amplitudes *= amplitude / amplitudes.sum(axis=0)
+    amplitudes /= amplitudes.sum(axis=0)
     phases = rng.uniform(0, 2 * np.pi, size=(harmonics, 3))
+    frequencies = 2 * np.pi * k / base_period
+    # Largest distance to home over a fine grid of step h, plus the most it can grow between
+    # two samples (speed bound times h / 2): an upper bound of the true largest distance.
+    t, h = np.linspace(0.0, duration, 16385, retstep=True)
+    offset = np.sum(amplitudes * (np.sin(frequencies[:, None] * t[:, None, None] + phases) - np.sin(phases)), axis=1)
+    speed = np.sum(frequencies * np.linalg.norm(amplitudes, axis=1))
+    amplitudes *= amplitude / (np.linalg.norm(offset, axis=1).max() + 0.5 * h * speed)
     centre = _home_tip(robot) - np.sum(amplitudes * np.sin(phases), axis=0)  # start at home
     return HarmonicReference(
-        name=f"random-{seed}", centre=centre, amplitudes=amplitudes,
-        frequencies=2 * np.pi * k / base_period, phases=phases, duration=float(duration))
+        name=f"random-{seed}", centre=centre, amplitudes=amplitudes, frequencies=frequencies, phases=phases,
+        duration=float(duration))
 
 
 REFERENCES = {"ellipse": ellipse, "figure-eight": figure_eight, "random": random_smooth}

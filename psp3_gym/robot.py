@@ -150,6 +150,8 @@ class PSP3Robot:
                 break
             Jt, _ = self._tip_maps(Q)
             with np.errstate(all="ignore"):
+                singular = ~(np.abs(np.linalg.det(Jt)) > 0.0)  # Newton cannot go on from there (NaN marks it)
+                Jt[singular], err[singular] = np.eye(3), np.nan
                 Q = Q + np.linalg.solve(Jt, err[:, :, None])[:, :, 0]
         err = np.linalg.norm(T - self.tool_tip(Q), axis=1)
         bad = ~(err < max(tol, 1e-10)) | ~self.in_workspace(Q)

@@ -55,14 +55,36 @@ def test_joint_trajectory_is_consistent(robot, make):
                                atol=1e-13)
 
 
-def test_random_reference_stays_near_home_and_depends_on_seed(robot):
+def test_random_reference_stays_within_its_amplitude_of_home_for_every_seed(robot):
     home = robot.tool_tip(np.full(3, 0.30))
-    a, b = random_smooth(robot, seed=1), random_smooth(robot, seed=2)
-    p = a.tip(np.linspace(0, a.duration, 400))[0]
-    np.testing.assert_allclose(p[0], home, atol=1e-15)
-    assert np.abs(p - a.centre).max() <= 0.015 + 1e-15
-    assert not np.allclose(a.amplitudes, b.amplitudes)
+    distances = []
+    for seed in range(50):  # 0.1.0 failed with a LinAlgError for seeds 1, 5, 8, 21, 25, 29 (paths up to 35 mm out)
+        ref = random_smooth(robot, seed=seed)
+        p = ref.tip(np.linspace(0, ref.duration, 40001))[0]
+        np.testing.assert_allclose(p[0], home, atol=1e-15)
+        distances.append(np.linalg.norm(p - home, axis=1).max())
+        traj = ref.joint_trajectory(robot, 1e-3)
+        assert robot.in_workspace(traj.q).all()
+    assert 0.999 * 0.015 <= min(distances) and max(distances) <= 0.015
+    wide = random_smooth(robot, seed=4, amplitude=0.02)
+    np.testing.assert_allclose(wide.amplitudes, random_smooth(robot, seed=4).amplitudes * 0.02 / 0.015, rtol=1e-14)
+    assert not np.allclose(random_smooth(robot, seed=1).amplitudes, random_smooth(robot, seed=2).amplitudes)
     assert make_reference("random-2", robot).name == "random-2"
+
+
+def test_unreachable_paths_raise_value_errors_that_say_why(robot):
+    home = robot.tool_tip(np.full(3, 0.30))
+    # Newton met a singular tip Jacobian here (0.1.0 raised numpy's LinAlgError "Singular matrix")
+    tip = home + np.array([-0.014986554158820416, 0.01924306493531459, 0.0019315040854381293])
+    with pytest.raises(ValueError, match="is unreachable") as err:
+        robot.inverse_kinematics(tip)
+    assert type(err.value) is ValueError
+    with pytest.raises(ValueError, match="is unreachable") as err:  # 30 mm is beyond the reachable 23 mm
+        random_smooth(robot, seed=1, amplitude=0.03).joint_trajectory(robot, 1e-3)
+    assert type(err.value) is ValueError
+    for amplitude in (0.0, -0.01, True):
+        with pytest.raises(ValueError, match="amplitude must be a .* > 0"):
+            random_smooth(robot, amplitude=amplitude)
 
 
 def test_reference_errors(robot):
