@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import shutil
@@ -16,17 +17,21 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
 import controllers  # noqa: E402
+import psp3_gym  # noqa: E402
 from controllers.rl import INSTALL_HINT  # noqa: E402
 from controllers.rl.agent import RLController  # noqa: E402
-from controllers.rl.hyperparams import parse_overrides, resolve  # noqa: E402
-from controllers.rl.settings import ALGORITHMS, TrainSettings, make_env  # noqa: E402
-from controllers.rl.train import main, train  # noqa: E402
-from controllers.rl.wrappers import (ForceAction, ForceMap, HoldAction, StepTimer, TerminationPenalty,  # noqa: E402
-                                     tracking_features)
+from controllers.rl.curves import COLUMNS  # noqa: E402
+from controllers.rl.hyperparams import HYPERPARAMS_FILE, parse_overrides, read_file, resolve  # noqa: E402
+from controllers.rl.settings import ALGORITHMS, TrainSettings  # noqa: E402
+from controllers.rl.task import ForceMap, tracking_features  # noqa: E402
+from controllers.rl.train import build, main, train  # noqa: E402
 from psp3_gym.env import PSP3Env  # noqa: E402
+from psp3_gym.vector_env import PSP3VectorEnv  # noqa: E402
 
-DURATION = 0.2  # s: a 200-step reference keeps training runs to seconds
-TINY = {"n_timesteps": 300, "learning_starts": 50, "batch_size": 32, "policy_kwargs": {"net_arch": [32, 32]}}
+DURATION = 0.05  # s: a 50-step reference (10 policy steps) keeps training runs to seconds
+TINY = {"n_timesteps": 300, "n_envs": 2, "learning_starts": 50, "batch_size": 32, "policy_kwargs": {"net_arch": [32, 32]}}
+TINY_PPO = {"n_timesteps": 128, "n_envs": 4, "n_steps": 16, "batch_size": 32, "n_epochs": 1,
+            "policy_kwargs": {"net_arch": [32, 32]}}
 
 
 def short_env(**kw) -> PSP3Env:
@@ -51,8 +56,8 @@ def episode(ctrl, noise: float = 0.0, seed: int = 0):
 @pytest.fixture(scope="module")
 def sac_folder(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("rl") / "sac"
-    summary = train(TrainSettings(duration=DURATION, hyperparams=TINY), out, eval_freq=100, checkpoint_freq=150,
-                    progress=False)
+    summary = train(TrainSettings(algo="sac", duration=DURATION, hyperparams=TINY), out, eval_freq=100,
+                    eval_episodes=3, checkpoint_freq=150, progress=False)
     assert summary["policy_steps"] == 300
     return out
 
@@ -60,8 +65,16 @@ def sac_folder(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def pd_residual_folder(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("rl") / "res-pd"
-    train(TrainSettings(duration=DURATION, residual="pd", action_scale=50.0, hyperparams={**TINY, "n_timesteps": 100}),
-          out, eval_freq=0, progress=False)
+    train(TrainSettings(algo="sac", duration=DURATION, residual="pd", action_scale=50.0,
+                        hyperparams={**TINY, "n_timesteps": 100}), out, eval_freq=0, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def ctc_residual_folder(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("rl") / "res-ctc"
+    train(TrainSettings(algo="td3", duration=DURATION, residual="ctc", noise=0.25,
+                        hyperparams={**TINY, "n_timesteps": 60}), out, eval_freq=0, progress=False)
     return out
 
 
@@ -71,7 +84,7 @@ def observation() -> np.ndarray:
     return obs + np.array([1e-3, -2e-3, 5e-4, 0.01, 0.0, -0.02] + [0.0] * 9)
 
 
-# --- wrappers --------------------------------------------------------------------------------
+# --- the task --------------------------------------------------------------------------------
 
 def test_tracking_features(observation):
     features = tracking_features(observation)
@@ -93,69 +106,17 @@ def test_force_map_arithmetic(observation):
         ForceMap(0.0)
 
 
-def test_force_action_gives_model_based_base_the_previous_model():
-    ctc = controllers.make("ctc")
-    env = ForceAction(PSP3Env(noise_level=0.25), ForceMap(100.0, ctc))
-    obs, info = env.reset(seed=3)
-    for _ in range(3):
-        expected, _ = ctc.predict(obs, model=info["model"])
-        obs, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
-        np.testing.assert_array_equal(info["tau"], np.clip(expected, -500, 500))
-    assert env.action_space.shape == (3,) and env.action_space.high.max() == 1.0
-
-
-def test_hold_action_repeats_and_averages():
-    timer = StepTimer(short_env())
-    env = HoldAction(ForceAction(timer, ForceMap(100.0, controllers.make("pd"))), repeat=7)
-    env.reset(seed=0)
-    inner_rewards = []
-    original_step = timer.step
-
-    def recording_step(action):
-        result = original_step(action)
-        inner_rewards.append(result[1])
-        return result
-
-    timer.step = recording_step
-    _, reward, _, truncated, _ = env.step(np.zeros(3))
-    assert timer.steps == 7 and not truncated
-    assert reward == pytest.approx(np.mean(inner_rewards))
-    steps = 1
-    while not truncated:  # 200 env steps: the last action is held for 200 - 28 * 7 = 4 steps only
-        _, _, _, truncated, _ = env.step(np.zeros(3))
-        steps += 1
-    assert steps == 29 and timer.steps == 200 and timer.seconds > 0
-
-
-def test_termination_penalty():
-    env = TerminationPenalty(ForceAction(PSP3Env(), ForceMap(500.0)), rate=100.0, hold=4)
-    env.reset(seed=0)
-    for _ in range(4000):  # no force at all: the star falls out of the workspace
-        _, reward, terminated, truncated, info = env.step(np.zeros(3))
-        if terminated or truncated:
-            break
-    assert terminated
-    left = 4000 - env.unwrapped.sim.step_index[0]  # env steps left in the reference
-    assert 0 < left < 4000
-    assert reward == pytest.approx(info["reward_tip"] + info["reward_force"] - 100.0 * np.ceil(left / 4))
-
-
-def test_make_env_stack():
-    env, timer = make_env(TrainSettings(duration=DURATION, control_period=0.01), None)
-    obs, _ = env.reset(seed=0)
-    assert obs.shape == (21,) and env.observation_space.shape == (21,)
-    env.step(env.action_space.sample())
-    assert timer.steps == 10
-
-
 # --- settings and hyperparameters -----------------------------------------------------------
 
 @pytest.mark.parametrize("kwargs, match", [
     ({"algo": "a2c"}, "algo must be one of sac, td3, ppo"),
-    ({"noise": 1.5}, "noise must be in"),
+    ({"noise": 1.5}, r"noise must be a finite number in \[0, 1\]"),
+    ({"noise": True}, "noise must be a real number"),
     ({"reference": "circle"}, "reference must be one of"),
     ({"control_period": 0.0025}, "control_period must be a multiple"),
     ({"duration": 0.0005}, "duration must be a multiple"),
+    ({"model_error": 0.6}, r"model_error must be a finite number in \[0, 0.5\]"),
+    ({"payload": -1.0}, r"payload must be a finite number in \[0, 1000\]"),
     ({"residual": "lqr"}, "residual must be a registered controller name"),
     ({"action_scale": -1}, "action_scale"),
     ({"seed": -1}, "seed"),
@@ -166,9 +127,11 @@ def test_bad_settings(kwargs, match):
 
 
 def test_settings_round_trip():
-    settings = TrainSettings(algo="td3", noise=0.25, residual="ctc", control_period=0.01, hyperparams={"gamma": 0.98})
+    settings = TrainSettings(algo="td3", noise=0.25, residual="ctc", control_period=0.01, model_error=0.1, payload=0.5,
+                             hyperparams={"gamma": 0.98})
     assert TrainSettings.from_dict(json.loads(json.dumps(settings.to_dict()))) == settings
     assert settings.hold == 10 and settings.force_scale == 100.0 and TrainSettings().force_scale == 500.0
+    assert settings.tag == "td3-res-ctc-ellipse-b0.1-p0.5-a0.25-s0" and TrainSettings().tag == "ppo-ellipse-a0-s0"
     assert TrainSettings(action_scale=200.0).force_scale == 200.0
     with pytest.raises(ValueError, match="unknown settings"):
         TrainSettings.from_dict({"algorithm": "sac"})
@@ -184,17 +147,24 @@ def test_parse_overrides():
         parse_overrides(["learning_rate"])
 
 
+def test_hyperparams_file_is_a_package_resource():
+    assert not isinstance(HYPERPARAMS_FILE, str) and HYPERPARAMS_FILE.name == "hyperparams.yml"
+    assert str(HYPERPARAMS_FILE) == str(Path(controllers.rl.__file__).with_name("hyperparams.yml"))
+    assert set(read_file()) == set(ALGORITHMS)
+
+
 @pytest.mark.parametrize("algo", ALGORITHMS)
 def test_hyperparams_file_is_valid_for_every_algorithm(algo):
     hp = resolve(algo, {"batch_size": 64})
-    assert hp.n_timesteps > 0 and hp.n_envs >= 1 and hp.kwargs["batch_size"] == 64
+    assert hp.n_timesteps > 0 and hp.n_envs > 1 and hp.kwargs["batch_size"] == 64
     assert (hp.noise_type == "normal") == (algo == "td3")
+    assert hp.normalize is not None
 
 
 def test_hyperparams_errors(tmp_path):
     with pytest.raises(ValueError, match=r"unknown hyperparameter\(s\) 'learning_rat' for sac; accepted: .*learning_rate"):
         resolve("sac", {"learning_rat": 1e-3})
-    with pytest.raises(ValueError, match="n_timesteps must be an integer"):
+    with pytest.raises(ValueError, match="n_timesteps must be an integer >= 1, got 0"):
         resolve("sac", {"n_timesteps": 0})
     with pytest.raises(ValueError, match="noise_type"):
         resolve("ppo", {"noise_type": "normal"})
@@ -205,17 +175,89 @@ def test_hyperparams_errors(tmp_path):
         resolve("sac", path=tmp_path / "bad.yml")
 
 
+@pytest.mark.parametrize("algo, overrides, message", [
+    ("ppo", {"learning_rate": "abc"}, "hyperparameter learning_rate must be a real number > 0, got 'abc'"),
+    ("sac", {"learning_rate": -1}, "hyperparameter learning_rate must be a finite number > 0, got -1.0"),
+    ("sac", {"batch_size": 0}, "hyperparameter batch_size must be an integer >= 1, got 0"),
+    ("ppo", {"gamma": 2}, "hyperparameter gamma must be a finite number in (0, 1], got 2.0"),
+    ("ppo", {"n_epochs": 1.5}, "hyperparameter n_epochs must be an integer >= 1, got 1.5"),
+    ("ppo", {"ent_coef": "auto"}, "hyperparameter ent_coef must be a real number >= 0, got 'auto'"),
+])
+def test_hyperparameter_ranges(algo, overrides, message):
+    with pytest.raises(ValueError) as exc:
+        resolve(algo, overrides)
+    assert str(exc.value) == message
+
+
+def test_sac_automatic_entropy_coefficient_is_accepted():
+    assert resolve("sac", {"ent_coef": "auto_0.1"}).kwargs["ent_coef"] == "auto_0.1"
+
+
+def test_build_rejects_what_the_algorithm_rejects():
+    with pytest.raises(ValueError, match=r"do not build a PPO model: ValueError: Policy Foo unknown \(hyperparameters: "
+                                         r"policy='Foo'"):
+        build(TrainSettings(duration=DURATION, hyperparams={**TINY_PPO, "policy": "Foo"}))
+    with pytest.raises(ValueError, match=r"do not build a PPO model: AssertionError: `batch_size` must be greater than 1"):
+        build(TrainSettings(duration=DURATION, hyperparams={**TINY_PPO, "batch_size": 1}))
+    with pytest.raises(ValueError, match="normalize has an argument VecNormalize does not take"):
+        build(TrainSettings(duration=DURATION, hyperparams={**TINY_PPO, "normalize": {"norm_obz": True}}))
+
+
+def test_build_makes_the_randomised_training_plant():
+    run = build(TrainSettings(duration=DURATION, model_error=0.1, payload=0.5, noise=0.25, initial_error=0.002,
+                              hyperparams=TINY_PPO))
+    sim = run.venv.unwrapped.sim
+    assert run.venv.num_envs == 4 and sim.num_envs == 4
+    assert (sim.model_error, sim.payload, sim.noise_level, sim.initial_error) == (0.1, 0.5, 0.25, 0.002)
+    run.venv.reset()
+    factors = sim.factors.copy()  # every copy draws its own plant, within 1 +- 0.1
+    assert len(np.unique(factors[:, 0])) == 4 and np.all(np.abs(factors - 1) <= 0.1)
+
+
 # --- training and the model folder ----------------------------------------------------------
 
 def test_training_writes_a_model_folder(sac_folder):
-    for name in ("model.zip", "vecnormalize.pkl", "settings.json", "training.json", "evaluations.npz"):
+    for name in ("model.zip", "vecnormalize.pkl", "settings.json", "training.json", "learning_curve.csv",
+                 "learning_curve.png"):
         assert (sac_folder / name).is_file(), name
     record = json.loads((sac_folder / "settings.json").read_text())
     assert record["settings"]["duration"] == DURATION and record["num_timesteps"] == 300
-    assert record["hyperparams"]["policy_kwargs"] == {"net_arch": [32, 32]}
+    assert record["hyperparams"]["policy_kwargs"] == {"net_arch": [32, 32]} and record["hyperparams"]["n_envs"] == 2
+    assert set(record["versions"]) >= {"torch", "stable_baselines3"}
     summary = json.loads((sac_folder / "training.json").read_text())
-    assert 0 < summary["env_steps"] <= 300 * 5 and 0 < summary["env_share"] < 1
-    assert summary["env_steps_per_s"] == pytest.approx(summary["env_steps"] / summary["wall_time_s"])
+    # 300 policy steps of 5 env steps: 30 episodes of 50 env steps (the reference), none shorter without a crash
+    assert summary["env_steps"] == 5 * 300 and summary["n_envs"] == 2 and summary["hold"] == 5
+    assert 0 < summary["env_share"] < 1 and len(summary["load_average"]) == 3
+    assert summary["env_steps_per_s"] == pytest.approx(summary["env_steps"] / summary["train_time_s"])
+    assert summary["policy_steps_per_s"] == pytest.approx(300 / summary["train_time_s"])
+    assert summary["train_time_s"] == pytest.approx(summary["wall_time_s"] - summary["eval_time_s"])
+
+
+def test_learning_curve_files(sac_folder):
+    with open(sac_folder / "learning_curve.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert tuple(rows[0]) == COLUMNS
+    # at the start, then every 100 policy steps (50 calls of 2 envs), the last at the end
+    assert [int(r["policy_steps"]) for r in rows] == [0, 100, 200, 300]
+    assert [int(r["env_steps"]) for r in rows] == [0, 500, 1000, 1500]
+    assert all(int(r["episodes"]) == 3 for r in rows)
+    times = [float(r["wall_time_s"]) for r in rows]
+    assert times[0] < times[1] < times[2] < times[3]
+    summary = json.loads((sac_folder / "training.json").read_text())
+    assert summary["final_evaluation"]["sae_m"] == pytest.approx(float(rows[-1]["sae_m"]), rel=1e-12)
+    png = (sac_folder / "learning_curve.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+def test_learning_curve_measures_what_the_harness_loop_measures(sac_folder):
+    """The curve's last row is the saved model on episodes seeded 10000, 10001, 10002, each
+    run alone through the one-episode loop."""
+    last = json.loads((sac_folder / "training.json").read_text())["final_evaluation"]
+    ctrl = controllers.make(f"rl:{sac_folder}")
+    results = [episode(ctrl, seed=10_000 + i)[1] for i in range(3)]
+    assert last["sae_m"] == pytest.approx(np.mean([r.sum() for r in results]), rel=1e-12)
+    assert last["mean_tip_error_mm"] == pytest.approx(np.mean([r.mean() * 1e3 for r in results]), rel=1e-12)
+    assert last["steps_mean"] == np.mean([len(r) for r in results])
 
 
 def test_checkpoints_and_best_are_model_folders(sac_folder, observation):
@@ -239,7 +281,7 @@ def test_rl_controller_in_the_evaluation_runner(sac_folder):
     record = runner.execute(runner.RunSpec(controller=f"rl:{sac_folder}", method=None, noise=0.25, seed=0,
                                            duration=DURATION), sac_folder.parent / "eval")
     assert record["status"] == "ok", record["error"]
-    assert record["steps"] == 200 or record["terminated"]
+    assert record["steps"] == 50 or record["terminated"]
     assert record["sae"] > 0
 
 
@@ -253,14 +295,46 @@ def test_deterministic_actions(sac_folder, observation):
     np.testing.assert_array_equal(first, reloaded)
 
 
-def test_batched_predict(sac_folder, observation):
-    ctrl = controllers.make(f"rl:{sac_folder}")
-    batch = observation + np.linspace(0, 1e-3, 4)[:, None]
-    actions, _ = ctrl.predict(batch)
-    assert actions.shape == (4, 3)
-    for row, obs in zip(actions, batch):
-        ctrl.reset()
-        np.testing.assert_allclose(row, ctrl.predict(obs)[0], rtol=0, atol=1e-3)  # float32 network, N
+def lockstep_forces(ctrl, seed: int, n: int, noise: float) -> np.ndarray:
+    """Forces (T, n, 3) of ``ctrl`` driving the n copies of a vector env (seeds seed + i) in lockstep."""
+    venv = PSP3VectorEnv(n, noise_level=noise, reference=TrainSettings(duration=DURATION).make_reference())
+    obs, info = venv.reset(seed=seed)
+    ctrl.reset()
+    forces = []
+    for _ in range(50):
+        action, _ = ctrl.predict(obs, model=info["model"])
+        obs, _, terminated, truncated, info = venv.step(action)
+        forces.append(info["tau"])
+        assert not terminated.any()
+    assert truncated.all()
+    return np.array(forces)
+
+
+@pytest.mark.parametrize("folder", ["sac_folder", "ctc_residual_folder"])
+def test_batch_in_lockstep_equals_one_episode_per_row(folder, request):
+    """A pure policy, and one on a model-based base (whose rows need their own noisy models)."""
+    ctrl = controllers.make(f"rl:{request.getfixturevalue(folder)}")
+    batch = lockstep_forces(ctrl, seed=3, n=4, noise=0.25)
+    obs, info = PSP3VectorEnv(2).reset(seed=0)
+    with pytest.raises(ValueError, match=r"observation batch \(2,\) differs from the episode's \(4,\)"):
+        ctrl.predict(obs, model=info["model"])
+    for i in range(4):
+        taus, _ = episode(ctrl, noise=0.25, seed=3 + i)
+        np.testing.assert_array_equal(batch[:, i], taus)
+
+
+def test_two_loads_of_a_folder_stack_into_one_controller(sac_folder, tmp_path):
+    first, second = controllers.make(f"rl:{sac_folder}"), controllers.make(f"rl:{sac_folder / 'model.zip'}")
+    assert first.config() == second.config()
+    assert RLController.stack([first, second]) is first
+    other = tmp_path / "other"
+    shutil.copytree(sac_folder, other)
+    shutil.copy(sac_folder / "checkpoints" / "step_150" / "model.zip", other / "model.zip")
+    changed = controllers.make(f"rl:{other}")
+    assert changed.config()["fingerprint"] != first.config()["fingerprint"]
+    assert controllers.make(f"rl:{other}").config() == changed.config()
+    with pytest.raises(ValueError, match="cannot be stacked"):
+        RLController.stack([first, changed])
 
 
 def test_hold_counter_and_reset(sac_folder, observation):
@@ -292,11 +366,11 @@ def test_residual_adds_the_base_action(pd_residual_folder, observation):
     np.testing.assert_array_equal(ctrl.predict(observation)[0], base)  # zero learned action: exactly PD
 
 
-@pytest.mark.filterwarnings("ignore::UserWarning")  # 0.2 s of data reaches few of the 16 rules
+@pytest.mark.filterwarnings("ignore::UserWarning")  # 50 ms of data reach few of the 16 rules
 def test_residual_on_a_fuzzy_base(tmp_path, observation):
     out = tmp_path / "res-it2"
-    train(TrainSettings(duration=DURATION, noise=0.25, residual="it2-fctc", hyperparams={**TINY, "n_timesteps": 60}),
-          out, eval_freq=0, progress=False)
+    train(TrainSettings(algo="sac", duration=DURATION, noise=0.25, residual="it2-fctc",
+                        hyperparams={**TINY, "n_timesteps": 60}), out, eval_freq=0, progress=False)
     assert (out / "base.npz").is_file()
     ctrl = controllers.make(f"rl:{out}")
     assert ctrl.agent.base.name == "it2-fctc" and ctrl.agent.base.training["training_noise"] == 0.25
@@ -305,11 +379,8 @@ def test_residual_on_a_fuzzy_base(tmp_path, observation):
     np.testing.assert_array_equal(ctrl.predict(observation)[0], ctrl.agent.base.predict(observation)[0])
 
 
-def test_model_based_residual_needs_the_model(tmp_path, observation):
-    out = tmp_path / "res-ctc"
-    train(TrainSettings(duration=DURATION, residual="ctc", hyperparams={**TINY, "n_timesteps": 60}), out,
-          eval_freq=0, progress=False)
-    ctrl = controllers.make(f"rl:{out}")
+def test_model_based_residual_needs_the_model(ctc_residual_folder, observation):
+    ctrl = controllers.make(f"rl:{ctc_residual_folder}")
     assert ctrl.uses_model
     with pytest.raises(ValueError, match="needs model"):
         ctrl.predict(observation)
@@ -356,7 +427,7 @@ def test_without_stable_baselines3(monkeypatch, sac_folder, tmp_path):
         controllers.make(f"rl:{sac_folder}")
     assert INSTALL_HINT in str(exc.value)
     with pytest.raises(ImportError, match="rl' extra"):
-        train(TrainSettings(duration=DURATION, hyperparams=TINY), tmp_path / "x", progress=False)
+        train(TrainSettings(algo="sac", duration=DURATION, hyperparams=TINY), tmp_path / "x", progress=False)
 
 
 def test_no_rl_imports_outside_controllers_rl():
@@ -365,8 +436,8 @@ import importlib, pkgutil, sys
 import psp3_gym, controllers, evaluate
 for pkg in (psp3_gym, controllers, evaluate):
     for mod in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
-        # the SB3 callbacks (imported by train() only) and command-line entry points
-        if mod.name != "controllers.rl.callbacks" and not mod.name.endswith("__main__"):
+        # the SB3 callbacks and VecEnv (imported by train() only) and command-line entry points
+        if mod.name not in ("controllers.rl.callbacks", "controllers.rl.vec_env") and not mod.name.endswith("__main__"):
             importlib.import_module(mod.name)
 heavy = sorted(m for m in ("torch", "stable_baselines3") if m in sys.modules)
 assert not heavy, heavy
@@ -380,37 +451,86 @@ assert not heavy, heavy
 @pytest.mark.parametrize("argv, message", [
     (["--algo", "a2c"], "invalid choice: 'a2c'"),
     (["--residual", "lqr"], "invalid choice: 'lqr'"),
-    (["--noise", "2"], "noise must be in [0, 1]"),
+    (["--noise", "2"], "noise must be a finite number in [0, 1]"),
+    (["--model-error", "0.7"], "model_error must be a finite number in [0, 0.5], got 0.7"),
+    (["--payload", "-1"], "payload must be a finite number in [0, 1000], got -1.0"),
     (["--reference", "circle"], "reference must be one of"),
     (["--control-period", "0.0025"], "control_period must be a multiple"),
     (["--hyperparams", "learning_rat=1e-3"], "unknown hyperparameter(s) 'learning_rat'"),
     (["--hyperparams", "batch_size"], "KEY=VALUE"),
+    (["--hyperparams", "learning_rate=abc"], "hyperparameter learning_rate must be a real number > 0, got 'abc'"),
+    (["--hyperparams", "learning_rate=-1"], "hyperparameter learning_rate must be a finite number > 0, got -1.0"),
+    (["--hyperparams", "batch_size=0"], "hyperparameter batch_size must be an integer >= 1, got 0"),
+    (["--algo", "sac", "--hyperparams", "batch_size=0"], "hyperparameter batch_size must be an integer >= 1, got 0"),
+    (["--hyperparams", "policy=Foo"], "do not build a PPO model: ValueError: Policy Foo unknown"),
     (["--timesteps", "0"], "n_timesteps must be an integer >= 1"),
+    (["--n-envs", "0"], "hyperparameter n_envs must be an integer >= 1, got 0"),
     (["--eval-freq", "-5"], "--eval-freq must be >= 0"),
 ])
-def test_cli_bad_arguments(argv, message, capsys):
+def test_cli_bad_arguments(argv, message, capsys, tmp_path):
+    out = tmp_path / "run"
     with pytest.raises(SystemExit) as exc:
-        main(argv)
+        main(argv + ["--duration", str(DURATION), "--out", str(out)])
     assert exc.value.code == 2
-    assert message in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not out.exists()  # nothing written
 
 
 def test_cli_bad_argument_exit_status_of_the_process():
-    result = subprocess.run([sys.executable, "-m", "controllers.rl.train", "--algo", "a2c"], capture_output=True,
-                            text=True)
-    assert result.returncode == 2 and "--algo" in result.stderr and "sac" in result.stderr
+    result = subprocess.run([sys.executable, "-m", "controllers.rl.train", "--hyperparams", "learning_rate=abc"],
+                            capture_output=True, text=True)
+    assert result.returncode == 2 and "learning_rate" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_cli_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out == f"psp3 {psp3_gym.__version__}\n"
+
+
+def cli_ppo(out: Path, *extra: str) -> list[str]:
+    return ["--duration", str(DURATION), "--control-period", "0.01", "--timesteps", "64", "--n-envs", "2",
+            "--hyperparams", "n_steps=16", "batch_size=16", "n_epochs=1", "--eval-freq", "32", "--eval-episodes", "2",
+            "--no-progress", "--out", str(out), *extra]
 
 
 def test_cli_trains_ppo(tmp_path, capsys):
     out = tmp_path / "ppo"
-    assert main(["--algo", "ppo", "--duration", str(DURATION), "--control-period", "0.01", "--timesteps", "64",
-                 "--hyperparams", "n_envs=2", "n_steps=32", "batch_size=32", "n_epochs=1",
-                 "--eval-freq", "32", "--no-progress", "--out", str(out)]) == 0
-    assert "env steps/s" in capsys.readouterr().out
+    assert main(cli_ppo(out, "--model-error", "0.1", "--payload", "0.5")) == 0
+    printed = capsys.readouterr().out
+    assert "env steps/s" in printed and "policy steps/s with 2 envs" in printed and "load average" in printed
+    assert "final evaluation: mean tip error" in printed
+    record = json.loads((out / "settings.json").read_text())
+    assert record["settings"]["model_error"] == 0.1 and record["settings"]["payload"] == 0.5
+    assert record["settings"]["algo"] == "ppo" and record["hyperparams"]["n_envs"] == 2
+    summary = json.loads((out / "training.json").read_text())
+    assert summary["n_envs"] == 2 and summary["policy_steps"] == 64 and summary["env_steps"] == 640
     ctrl = controllers.make(f"rl:{out}")
     assert ctrl.hold == 10 and ctrl.agent.settings.algo == "ppo"
     taus, _ = episode(ctrl)
-    assert taus.shape[1] == 3
+    assert taus.shape == (50, 3)
+
+
+def test_cli_refuses_to_overwrite_without_force(tmp_path, capsys):
+    out = tmp_path / "ppo"
+    assert main(cli_ppo(out, "--checkpoint-freq", "32")) == 0
+    assert (out / "checkpoints" / "step_32").is_dir()
+    first = (out / "model.zip").read_bytes()
+    (out / "notes.txt").write_text("mine")
+    with pytest.raises(SystemExit) as exc:
+        main(cli_ppo(out, "--seed", "1"))
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and f"output folder {out} is not empty" in err and "--force" in err
+    assert (out / "model.zip").read_bytes() == first
+    assert main(cli_ppo(out, "--seed", "1", "--force")) == 0
+    assert (out / "model.zip").read_bytes() != first
+    assert not (out / "checkpoints").exists()  # the earlier run's files are gone, the user's stay
+    assert (out / "notes.txt").read_text() == "mine"
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(SystemExit) as exc:
+        main(cli_ppo(tmp_path / "file"))
+    assert exc.value.code == 2 and "is a file" in capsys.readouterr().err
 
 
 def test_td3_trains(tmp_path, observation):

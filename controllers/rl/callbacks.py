@@ -1,15 +1,21 @@
-"""Stable-Baselines3 callbacks of ``psp3-train``: a tqdm progress bar and model-folder snapshots.
+"""Stable-Baselines3 callbacks of ``psp3-train``: a tqdm progress bar, model-folder
+snapshots and the periodic evaluation.
 
 Imports Stable-Baselines3: import this module only once :func:`controllers.rl.require_sb3` succeeded.
 """
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
+
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm.auto import tqdm
+
+from controllers.rl.evaluation import Episodes
 
 
 class ProgressBar(BaseCallback):
@@ -58,3 +64,63 @@ class SaveFolder(BaseCallback):
         if self.n_calls % self.every == 0:
             self.save(self.folder(self.num_timesteps))
         return True
+
+
+class Evaluation(BaseCallback):
+    """Evaluate the deterministic policy at the start of training, every ``every`` policy
+    steps and at the end (after the last update); each evaluation appends a row to :attr:`rows` (the columns of
+    :data:`controllers.rl.curves.COLUMNS`) and calls ``on_row(rows)``; ``on_best()`` is
+    called when an evaluation beats all earlier ones (fewer crashed episodes, then a lower mean SAE).
+
+    Args:
+        evaluate: runs the evaluation episodes of the current policy.
+        every: policy steps between evaluations, >= 1.
+        total: policy steps of the run (the end's evaluation comes after its last update).
+        env_steps: the training env's count of 1 ms env steps so far.
+        on_row: gets the rows after each evaluation (to write the curve).
+        on_best: saves the best policy.
+    """
+
+    def __init__(self, evaluate: Callable[[], Episodes], every: int, total: int, env_steps: Callable[[], int],
+                 on_row: Callable[[list[dict]], object], on_best: Callable[[], object]):
+        super().__init__()
+        if every < 1:
+            raise ValueError(f"every must be >= 1, got {every!r}")
+        self.evaluate, self.every, self.total, self.env_steps = evaluate, every, total, env_steps
+        self.on_row, self.on_best = on_row, on_best
+        self.rows: list[dict] = []
+        self.seconds = 0.0
+        """Wall time spent evaluating, s."""
+        self._start = 0.0
+        self._next = 0
+        self._best: tuple[int, float] | None = None
+
+    def _on_training_start(self) -> None:
+        self._start = time.perf_counter()
+        self._run()
+
+    def _on_step(self) -> bool:
+        if self._next <= self.num_timesteps < self.total:
+            self._run()
+        return True
+
+    def _on_training_end(self) -> None:
+        self._run()
+
+    def _run(self) -> None:
+        start = time.perf_counter()
+        episodes = self.evaluate()
+        self.seconds += time.perf_counter() - start
+        row = {"policy_steps": int(self.num_timesteps), "env_steps": int(self.env_steps()),
+               "wall_time_s": round(time.perf_counter() - self._start, 3),
+               "sae_m": float(np.mean(episodes.sae)), "mean_tip_error_mm": float(np.mean(episodes.mean_tip_error_mm)),
+               "max_episode_error_mm": float(np.max(episodes.mean_tip_error_mm)),
+               "crashed": int(np.sum(episodes.terminated)), "episodes": len(episodes.sae),
+               "steps_mean": float(np.mean(episodes.steps))}
+        self.rows.append(row)
+        self._next = self.num_timesteps + self.every
+        self.on_row(self.rows)
+        score = (row["crashed"], row["sae_m"])
+        if self._best is None or score < self._best:
+            self._best = score
+            self.on_best()

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import ast
+import importlib.resources
 import inspect
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
-HYPERPARAMS_FILE = Path(__file__).with_name("hyperparams.yml")
-"""The package's default hyperparameters."""
+from psp3_gym.validation import integer, number
+
+HYPERPARAMS_FILE = importlib.resources.files("controllers.rl") / "hyperparams.yml"
+"""The package's default hyperparameters (a package resource, also inside an installed wheel)."""
 
 NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
 """Exploration noises of the off-policy algorithms (``noise_type``)."""
@@ -18,6 +22,30 @@ OWN_KEYS = ("n_timesteps", "n_envs", "normalize", "noise_type", "noise_std")
 """Keys handled by ``psp3-train``; all others go to the algorithm's constructor."""
 
 _NOT_SET_HERE = ("self", "env", "seed", "verbose", "device", "action_noise", "tensorboard_log", "_init_setup_model")
+
+
+def _real(low: float, high: float = float("inf"), *, low_open: bool = False) -> Callable[[str, Any], float]:
+    return lambda name, value: number(name, value, low, high, low_open=low_open)
+
+
+def _int(low: int) -> Callable[[str, Any], int]:
+    return lambda name, value: integer(name, value, low)
+
+
+def _automatic(value) -> bool:
+    """SAC's automatic entropy coefficient: ``"auto"`` or ``"auto_<initial value>"`` (checked by SAC)."""
+    return isinstance(value, str) and (value == "auto" or value.startswith("auto_"))
+
+
+CHECKS: dict[str, Callable[[str, Any], Any]] = {
+    "learning_rate": _real(0.0, low_open=True), "gamma": _real(0.0, 1.0, low_open=True), "gae_lambda": _real(0.0, 1.0),
+    "tau": _real(0.0, 1.0, low_open=True), "clip_range": _real(0.0, low_open=True), "vf_coef": _real(0.0),
+    "max_grad_norm": _real(0.0, low_open=True), "target_policy_noise": _real(0.0), "target_noise_clip": _real(0.0),
+    "ent_coef": _real(0.0), "batch_size": _int(1), "n_steps": _int(1), "n_epochs": _int(1), "buffer_size": _int(1),
+    "learning_starts": _int(0), "train_freq": _int(1), "gradient_steps": _int(-1), "policy_delay": _int(1),
+    "target_update_interval": _int(1),
+}
+"""Range checks of the numeric constructor arguments (anything else is checked by building the model)."""
 
 
 @dataclass(frozen=True)
@@ -100,12 +128,6 @@ def constructor_keys(algo: str) -> list[str]:
     return [name for name in params if name not in _NOT_SET_HERE]
 
 
-def _positive_int(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"hyperparameter {name} must be an integer >= 1, got {value!r}")
-    return value
-
-
 def resolve(algo: str, overrides: dict[str, Any] | None = None, path: str | Path | None = None) -> Hyperparams:
     """``algo``'s entry of the file at ``path``, updated with ``overrides``, checked.
 
@@ -135,9 +157,11 @@ def resolve(algo: str, overrides: dict[str, Any] | None = None, path: str | Path
         if algo == "ppo" or noise_type not in NOISE_TYPES:
             raise ValueError(f"hyperparameter noise_type must be one of {', '.join(NOISE_TYPES)} "
                              f"(off-policy algorithms only), got {noise_type!r} for {algo}")
-        if isinstance(noise_std, bool) or not isinstance(noise_std, (int, float)) or not noise_std > 0:
-            raise ValueError(f"hyperparameter noise_std must be a number > 0, got {noise_std!r}")
-    return Hyperparams(n_timesteps=_positive_int("n_timesteps", merged.pop("n_timesteps")),
-                       n_envs=_positive_int("n_envs", merged.pop("n_envs")),
+        noise_std = number("hyperparameter noise_std", noise_std, 0.0, low_open=True)
+    for key, check in CHECKS.items():
+        if key in merged and not (key == "ent_coef" and algo == "sac" and _automatic(merged[key])):
+            merged[key] = check(f"hyperparameter {key}", merged[key])
+    return Hyperparams(n_timesteps=integer("hyperparameter n_timesteps", merged.pop("n_timesteps"), 1),
+                       n_envs=integer("hyperparameter n_envs", merged.pop("n_envs"), 1),
                        normalize=None if normalize is False else normalize,
                        noise_type=noise_type, noise_std=float(noise_std), kwargs=merged)

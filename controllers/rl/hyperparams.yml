@@ -3,7 +3,7 @@
 #
 # Keys handled by psp3-train itself:
 #   n_timesteps   policy steps to train for (one per control period, 5 ms by default)
-#   n_envs        training envs stepped together (DummyVecEnv)
+#   n_envs        copies of the task stepped together (one TrackingVecEnv, one compiled call per 1 ms)
 #   normalize     VecNormalize keyword arguments, true (its defaults) or false (no normalisation)
 #   noise_type    off-policy exploration noise: normal or ornstein-uhlenbeck (TD3); noise_std its std
 # Every other key goes to the algorithm's constructor (policy_kwargs as a mapping).
@@ -13,7 +13,7 @@
 
 sac:
   n_timesteps: 200000
-  n_envs: 1
+  n_envs: 8
   normalize: {norm_obs: true, norm_reward: true}
   policy: MlpPolicy
   learning_rate: 3.0e-4
@@ -28,7 +28,7 @@ sac:
 
 td3:
   n_timesteps: 200000
-  n_envs: 1
+  n_envs: 8
   normalize: {norm_obs: true, norm_reward: true}
   noise_type: normal
   noise_std: 0.1
@@ -43,16 +43,16 @@ td3:
   policy_kwargs: {net_arch: [400, 300]}
 
 ppo:
-  n_timesteps: 1000000
-  n_envs: 8
+  n_timesteps: 5000000
+  n_envs: 128
   normalize: {norm_obs: true, norm_reward: true}
   policy: MlpPolicy
-  n_steps: 512
-  batch_size: 256
-  n_epochs: 10
+  n_steps: 256
+  batch_size: 4096
+  n_epochs: 5
   learning_rate: 3.0e-4
   gamma: 0.99
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
-  policy_kwargs: {net_arch: [256, 256], log_std_init: -1.0}
+  policy_kwargs: {net_arch: [64, 64], log_std_init: -1.0}

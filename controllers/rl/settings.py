@@ -1,4 +1,4 @@
-"""What a training run is: :class:`TrainSettings`, and the env and base controller they define."""
+"""What a training run is: :class:`TrainSettings`, and the envs and base controller they define."""
 
 from __future__ import annotations
 
@@ -6,15 +6,13 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 import controllers
 from controllers.base import Controller
 from controllers.registry import spec
-from controllers.rl.wrappers import (ForceAction, ForceMap, HoldAction, StepTimer, TerminationPenalty,
-                                     TrackingFeatures)
-from psp3_gym.env import PSP3Env
+from controllers.rl.task import ForceMap
 from psp3_gym.references import REFERENCES, HarmonicReference, make_reference
+from psp3_gym.simulation import BatchSimulation
+from psp3_gym.validation import integer, number
 
 ALGORITHMS = ("sac", "td3", "ppo")
 """Stable-Baselines3 algorithms ``psp3-train`` can use."""
@@ -29,17 +27,6 @@ RESIDUAL_SCALE = 100.0
 """Default force of a unit learned action on top of a base controller, N."""
 
 
-def _number(name: str, value, low: float, high: float, *, low_open: bool = False) -> float:
-    interval = f"{'(' if low_open else '['}{low:g}, {high:g}]"
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number in {interval}, got {value!r}") from None
-    if not np.isfinite(value) or (value <= low if low_open else value < low) or value > high:
-        raise ValueError(f"{name} must be in {interval}, got {value!r}")
-    return value
-
-
 @dataclass(frozen=True)
 class TrainSettings:
     """Everything that defines a training run (saved as ``settings.json`` beside the model).
@@ -51,6 +38,9 @@ class TrainSettings:
         reference: reference name (``"ellipse"``, ``"figure-eight"``, ``"random"``, ``"random-SEED"``).
         duration: reference length in s (None: the reference's own, 4 s); a multiple of 1 ms.
         initial_error: largest initial joint displacement of a training episode, m, in [0, 0.02].
+        model_error: domain randomisation: every training episode draws its plant's masses
+            and inertias as nominal x (1 + beta r), r ~ U[-1, 1], with this beta in [0, 0.5].
+        payload: a point mass at the training plant's tool tip, unknown to the model, kg, in [0, 1000].
         control_period: the policy's control period, s: a multiple of the env's 1 ms, in [1 ms, 100 ms].
         residual: registry name of the base controller of residual learning, or None.
         action_scale: force of a unit learned action, N, in (0, 500] (None: the force limit,
@@ -58,17 +48,19 @@ class TrainSettings:
         termination_penalty: on leaving the workspace, reward subtracted per remaining
             policy step of the episode (a crash scores like a ``termination_penalty`` mm tip
             error until the end), >= 0.
-        seed: seed of the model, the training envs (``seed + i``), the evaluation env
-            (``seed + 10000``) and a fuzzy base's fit.
+        seed: seed of the model, the training envs (``seed + i``), the evaluation episodes
+            (``seed + 10000 + i``) and a fuzzy base's fit.
         hyperparams: overrides of the algorithm's entry in the hyperparameter file.
         hyperparams_file: that file (None: the package's ``hyperparams.yml``).
     """
 
-    algo: str = "sac"
+    algo: str = "ppo"
     noise: float = 0.0
     reference: str = "ellipse"
     duration: float | None = None
     initial_error: float = 0.0
+    model_error: float = 0.0
+    payload: float = 0.0
     control_period: float = 0.005
     residual: str | None = None
     action_scale: float | None = None
@@ -81,18 +73,20 @@ class TrainSettings:
         if self.algo not in ALGORITHMS:
             raise ValueError(f"algo must be one of {', '.join(ALGORITHMS)}, got {self.algo!r}")
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen dataclass)
-        set_("noise", _number("noise", self.noise, 0.0, 1.0))
+        set_("noise", number("noise", self.noise, 0.0, 1.0))
         try:
             make_reference(self.reference)
         except ValueError:
             raise ValueError(f"reference must be one of {', '.join(REFERENCES)} or 'random-SEED', "
                              f"got {self.reference!r}") from None
         if self.duration is not None:
-            set_("duration", _number("duration", self.duration, 0.0, 3600.0, low_open=True))
+            set_("duration", number("duration", self.duration, 0.0, 3600.0, low_open=True))
             if abs(round(self.duration / ENV_DT) * ENV_DT - self.duration) > 1e-9:
                 raise ValueError(f"duration must be a multiple of {ENV_DT:g} s, got {self.duration!r}")
-        set_("initial_error", _number("initial_error", self.initial_error, 0.0, 0.02))
-        set_("control_period", _number("control_period", self.control_period, ENV_DT, 0.1))
+        set_("initial_error", number("initial_error", self.initial_error, 0.0, 0.02))
+        set_("model_error", number("model_error", self.model_error, 0.0, 0.5))
+        set_("payload", number("payload", self.payload, 0.0, 1000.0))
+        set_("control_period", number("control_period", self.control_period, ENV_DT, 0.1))
         if abs(self.hold * ENV_DT - self.control_period) > 1e-9:
             raise ValueError(f"control_period must be a multiple of the env's {ENV_DT:g} s, got {self.control_period!r}")
         if self.residual is not None:
@@ -103,11 +97,9 @@ class TrainSettings:
                 raise ValueError(f"residual must be a registered controller name (or None), got {self.residual!r} "
                                  f"({exc})") from None
         if self.action_scale is not None:
-            set_("action_scale", _number("action_scale", self.action_scale, 0.0, FORCE_LIMIT, low_open=True))
-        set_("termination_penalty", _number("termination_penalty", self.termination_penalty, 0.0, 1e9))
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
-        set_("seed", int(self.seed))
+            set_("action_scale", number("action_scale", self.action_scale, 0.0, FORCE_LIMIT, low_open=True))
+        set_("termination_penalty", number("termination_penalty", self.termination_penalty, 0.0, 1e9))
+        set_("seed", integer("seed", self.seed, 0))
         if not isinstance(self.hyperparams, dict):
             raise ValueError(f"hyperparams must be a dict of overrides, got {self.hyperparams!r}")
 
@@ -125,15 +117,22 @@ class TrainSettings:
 
     @property
     def tag(self) -> str:
-        """Short file-name-safe name, e.g. ``sac-res-pd-ellipse-a0.25-s0``."""
+        """Short file-name-safe name, e.g. ``ppo-res-pd-ellipse-a0.25-s0``."""
         base = f"-res-{self.residual}" if self.residual else ""
         duration = "" if self.duration is None else f"-d{self.duration:g}"
-        return f"{self.algo}{base}-{self.reference}{duration}-a{self.noise:g}-s{self.seed}"
+        plant = (f"-b{self.model_error:g}" if self.model_error else "") + (f"-p{self.payload:g}" if self.payload else "")
+        return f"{self.algo}{base}-{self.reference}{duration}{plant}-a{self.noise:g}-s{self.seed}"
 
     def make_reference(self) -> HarmonicReference:
         """The training reference, shortened to ``duration`` if given."""
         reference = make_reference(self.reference)
         return reference if self.duration is None else dataclasses.replace(reference, duration=self.duration)
+
+    def make_simulation(self, num_envs: int) -> BatchSimulation:
+        """``num_envs`` copies of the training task's plant, noise, reference and initial error."""
+        return BatchSimulation(num_envs, noise_level=self.noise, reference=self.make_reference(), dt=ENV_DT,
+                               force_limit=FORCE_LIMIT, initial_error=self.initial_error,
+                               model_error=self.model_error, payload=self.payload)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready fields."""
@@ -159,14 +158,13 @@ def make_base(settings: TrainSettings) -> Controller | None:
     return base
 
 
-def make_env(settings: TrainSettings, base: Controller | None) -> tuple[TrackingFeatures, StepTimer]:
-    """The training env of ``settings`` (the stack of :mod:`controllers.rl.wrappers`) and its timer."""
-    env = PSP3Env(noise_level=settings.noise, reference=settings.make_reference(), dt=ENV_DT,
-                  force_limit=FORCE_LIMIT, initial_error=settings.initial_error)
-    timer = StepTimer(env)
-    wrapped = ForceAction(timer, ForceMap(settings.force_scale, base))
-    wrapped = TerminationPenalty(HoldAction(wrapped, settings.hold), settings.termination_penalty, settings.hold)
-    return TrackingFeatures(wrapped), timer
+def make_vec_env(settings: TrainSettings, base: Controller | None, num_envs: int):
+    """``num_envs`` copies of the training task as a :class:`~controllers.rl.vec_env.TrackingVecEnv`
+    (imports Stable-Baselines3)."""
+    from controllers.rl.vec_env import TrackingVecEnv
+
+    return TrackingVecEnv(settings.make_simulation(num_envs), ForceMap(settings.force_scale, base), settings.hold,
+                          settings.termination_penalty)
 
 
 def algorithm_class(algo: str):
@@ -175,3 +173,7 @@ def algorithm_class(algo: str):
 
     sb3 = require_sb3()
     return {"sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}[algo]
+
+
+__all__ = ["ALGORITHMS", "ENV_DT", "FORCE_LIMIT", "RESIDUAL_SCALE", "TrainSettings", "make_base", "make_vec_env",
+           "algorithm_class"]

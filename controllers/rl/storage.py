@@ -11,6 +11,7 @@ One folder holds everything needed to act as the trained policy:
 
 from __future__ import annotations
 
+import hashlib
 import json
 import pickle
 from dataclasses import dataclass
@@ -41,6 +42,8 @@ class SavedAgent:
         settings: the training settings.
         base: the residual base controller or None.
         record: the whole ``settings.json``.
+        fingerprint: SHA-256 of the folder's files that define the policy (empty for a
+            model that is not read from a folder).
     """
 
     folder: Path
@@ -49,6 +52,7 @@ class SavedAgent:
     settings: TrainSettings
     base: Controller | None
     record: dict[str, Any]
+    fingerprint: str = ""
 
 
 def save_agent(folder: str | Path, model, normalizer, settings: TrainSettings, hyperparams: Hyperparams,
@@ -127,6 +131,15 @@ def _read_base(folder: Path, settings: TrainSettings) -> Controller | None:
     return type(base).load(_require(folder / BASE_FILE)) if base.requires_fit else base
 
 
+def fingerprint(folder: Path) -> str:
+    """SHA-256 over the names and bytes of the files of ``folder`` that define the policy."""
+    digest = hashlib.sha256()
+    for name in (SETTINGS_FILE, MODEL_FILE, NORMALIZE_FILE, BASE_FILE):
+        if (folder / name).is_file():
+            digest.update(name.encode() + b"\0" + (folder / name).read_bytes())
+    return digest.hexdigest()
+
+
 def load_agent(path: str | Path) -> SavedAgent:
     """Read the model folder at ``path`` (or its ``model.zip``), on CPU.
 
@@ -143,4 +156,4 @@ def load_agent(path: str | Path) -> SavedAgent:
     except Exception as exc:
         raise ValueError(f"{model_file} is not a {settings.algo.upper()} model saved by psp3-train ({exc})") from exc
     normalizer = _read_normalizer(_require(folder / NORMALIZE_FILE)) if record.get("normalized") else None
-    return SavedAgent(folder, model, normalizer, settings, _read_base(folder, settings), record)
+    return SavedAgent(folder, model, normalizer, settings, _read_base(folder, settings), record, fingerprint(folder))

@@ -1,14 +1,17 @@
-"""Train SAC, TD3 or PPO on ``PSP3-v0``: ``psp3-train`` / ``python -m controllers.rl.train``.
+"""Train PPO, SAC or TD3 on ``PSP3-v0``: ``psp3-train`` / ``python -m controllers.rl.train``.
 
 Example::
 
-    psp3-train --algo sac --noise 0.25 --timesteps 100000 --out results/rl/sac
-    psp3-train --residual it2-fctc --noise 0.25 --hyperparams learning_rate=1e-3 batch_size=128
+    psp3-train --out results/rl/ppo                       # the default: a pure PPO policy
+    psp3-train --algo sac --residual pd --out results/rl/sac-res-pd
+    psp3-train --model-error 0.1 --payload 0.5 --hyperparams learning_rate=1.0e-4
 
-The output folder is a model folder (:mod:`controllers.rl.storage`) that
-``controllers.make("rl:FOLDER")`` loads, plus ``training.json`` (steps, wall time,
-throughput), ``evaluations.npz`` (periodic evaluations), ``best/`` (the model folder of
-the best periodic evaluation) and ``checkpoints/step_N/`` (model folders).
+The training envs are ``n_envs`` copies of the task in one
+:class:`~controllers.rl.vec_env.TrackingVecEnv`. The output folder is a model folder
+(:mod:`controllers.rl.storage`) that ``controllers.make("rl:FOLDER")`` loads, plus
+``training.json`` (steps, wall time, throughput, machine load), ``learning_curve.csv`` and
+``learning_curve.png`` (periodic evaluations), ``best/`` (the model folder of the best
+evaluation) and ``checkpoints/step_N/`` (model folders).
 """
 
 from __future__ import annotations
@@ -16,20 +19,63 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import os
+import shutil
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
+import psp3_gym
+from controllers.base import Controller
 from controllers.registry import available
 from controllers.rl import require_sb3
 from controllers.rl.hyperparams import Hyperparams, parse_overrides, resolve
-from controllers.rl.settings import ALGORITHMS, TrainSettings, algorithm_class, make_base, make_env
+from controllers.rl.settings import ALGORITHMS, TrainSettings, algorithm_class, make_base, make_vec_env
 
 EVAL_SEED_OFFSET = 10_000
-"""The evaluation env is seeded ``seed + EVAL_SEED_OFFSET``."""
+"""Evaluation episode ``i`` is seeded ``seed + EVAL_SEED_OFFSET + i``."""
+
+EVALUATIONS = 20
+"""Evaluations of a run when ``eval_freq`` is not given (plus one at the start)."""
+
+OUTPUTS = ("model.zip", "vecnormalize.pkl", "base.npz", "settings.json", "training.json", "learning_curve.csv",
+           "learning_curve.png", "best", "checkpoints")
+"""What a run writes into its folder (removed first when an earlier run's folder is overwritten)."""
+
+
+@dataclass
+class Run:
+    """A training run ready to learn: its settings, hyperparameters, residual base, training env and model."""
+
+    settings: TrainSettings
+    hyperparams: Hyperparams
+    base: Controller | None
+    venv: Any
+    model: Any
+
+
+def prepare_folder(out: str | Path, force: bool = False) -> Path:
+    """``out`` made ready for a run: FileExistsError if it holds files and not ``force``
+    (with ``force``, the files of an earlier run are removed; others are left),
+    NotADirectoryError if it is a file."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"output folder {out} is a file")
+    if out.is_dir() and any(out.iterdir()):
+        if not force:
+            raise FileExistsError(f"output folder {out} is not empty (an earlier run?); choose another one or "
+                                  f"overwrite it with force=True (--force)")
+        for name in OUTPUTS:
+            target = out / name
+            if target.is_dir():
+                shutil.rmtree(target)
+            elif target.exists():
+                target.unlink()
+    return out
 
 
 def _action_noise(hyperparams: Hyperparams):
@@ -41,72 +87,70 @@ def _action_noise(hyperparams: Hyperparams):
     return noise(mean=np.zeros(3), sigma=hyperparams.noise_std * np.ones(3))
 
 
-def train(settings: TrainSettings, out: str | Path, *, eval_freq: int = 20_000, eval_episodes: int = 1,
-          checkpoint_freq: int = 0, progress: bool = True, verbose: int = 0, threads: int = 1) -> dict[str, Any]:
-    """Train a policy as ``settings`` say and write its model folder to ``out``.
+def build(settings: TrainSettings, *, verbose: int = 0) -> Run:
+    """Resolve the hyperparameters, fit the residual base, make the training env and build
+    the Stable-Baselines3 model: everything before learning.
 
-    Args:
-        settings: the run.
-        out: output folder (created; files of an earlier run there are overwritten).
-        eval_freq: policy steps between evaluations of the deterministic policy on a
-            separate env (``eval_episodes`` episodes; the best is written to ``out/best``);
-            0 disables them.
-        eval_episodes: episodes per evaluation.
-        checkpoint_freq: policy steps between checkpoints ``out/checkpoints/step_N``; 0 disables them.
-        progress: show a progress bar.
-        verbose: Stable-Baselines3 verbosity (0, 1 or 2).
-        threads: torch threads (``torch.set_num_threads``); one is the fastest for these
-            small networks on a 2-core machine, and does not stall when the cores are shared.
-
-    Returns:
-        The training summary also written to ``out/training.json``: ``policy_steps``,
-        ``env_steps`` (1 ms env steps), ``wall_time_s`` (of ``learn``, periodic evaluations
-        included), ``env_time_s`` (inside the training envs' ``step``/``reset``),
-        ``env_share`` (their ratio), ``env_steps_per_s`` and ``policy_steps_per_s``.
+    ValueError naming the hyperparameter for a bad value: the file and the overrides are
+    range-checked (:func:`resolve`), and any value the algorithm rejects when the model is
+    built is reported with the algorithm's message.
     """
     require_sb3()
-    import torch
-    from stable_baselines3.common.callbacks import EvalCallback
-    from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import VecNormalize
 
-    from controllers.rl.callbacks import ProgressBar, SaveFolder
-    from controllers.rl.storage import save_agent
+    hyperparams = resolve(settings.algo, settings.hyperparams, settings.hyperparams_file)
+    base = make_base(settings)
+    venv = make_vec_env(settings, base, hyperparams.n_envs)
+    venv.seed(settings.seed)
+    if hyperparams.normalize is not None:
+        try:
+            venv = VecNormalize(venv, **{"gamma": hyperparams.kwargs.get("gamma", 0.99), **hyperparams.normalize})
+        except TypeError as exc:
+            raise ValueError(f"hyperparameter normalize has an argument VecNormalize does not take ({exc})") from None
+    noise = {} if settings.algo == "ppo" else {"action_noise": _action_noise(hyperparams)}
+    try:
+        model = algorithm_class(settings.algo)(env=venv, seed=settings.seed, verbose=verbose, device="cpu",
+                                               **noise, **copy.deepcopy(hyperparams.kwargs))
+    except Exception as exc:  # whatever SB3 or torch reject: a bad value, not a crash
+        given = ", ".join(f"{k}={v!r}" for k, v in hyperparams.kwargs.items())
+        raise ValueError(f"the hyperparameters do not build a {settings.algo.upper()} model: "
+                         f"{type(exc).__name__}: {exc} (hyperparameters: {given})") from None
+    return Run(settings, hyperparams, base, venv, model)
+
+
+def learn(run: Run, out: str | Path, *, eval_freq: int | None = None, eval_episodes: int = 5,
+          checkpoint_freq: int = 0, progress: bool = True, threads: int = 1) -> dict[str, Any]:
+    """Train ``run`` and write its model folder, curve and summary to ``out`` (see :func:`train`)."""
+    import torch
+
+    from controllers.rl.agent import RLController
+    from controllers.rl.callbacks import Evaluation, ProgressBar, SaveFolder
+    from controllers.rl.curves import plot, write_csv
+    from controllers.rl.evaluation import run_episodes
+    from controllers.rl.storage import SavedAgent, save_agent
 
     torch.set_num_threads(threads)
     out = Path(out)
-    hyperparams = resolve(settings.algo, settings.hyperparams, settings.hyperparams_file)
-    base = make_base(settings)
-    timers = []
-
-    def training_env():
-        env, timer = make_env(settings, base)
-        timers.append(timer)
-        return Monitor(env)
-
-    venv = DummyVecEnv([training_env] * hyperparams.n_envs)
-    venv.seed(settings.seed)
-    if hyperparams.normalize is not None:
-        norm = {"gamma": hyperparams.kwargs.get("gamma", 0.99), **hyperparams.normalize}
-        venv = VecNormalize(venv, **norm)
-    noise = {} if settings.algo == "ppo" else {"action_noise": _action_noise(hyperparams)}
-    model = algorithm_class(settings.algo)(env=venv, seed=settings.seed, verbose=verbose, device="cpu",
-                                           **noise, **copy.deepcopy(hyperparams.kwargs))
+    out.mkdir(parents=True, exist_ok=True)
+    settings, hyperparams, model = run.settings, run.hyperparams, run.model
+    training_env = run.venv.unwrapped
 
     def save(folder: Path) -> Path:
-        return save_agent(folder, model, model.get_vec_normalize_env(), settings, hyperparams, base)
+        return save_agent(folder, model, model.get_vec_normalize_env(), settings, hyperparams, run.base)
 
     n_envs = hyperparams.n_envs
     callbacks = [ProgressBar(hyperparams.n_timesteps, disable=not progress)]
+    evaluation = None
+    if eval_freq is None:
+        eval_freq = max(hyperparams.n_timesteps // EVALUATIONS, 1)
     if eval_freq > 0:
-        eval_env = DummyVecEnv([lambda: Monitor(make_env(settings, base)[0])])
-        eval_env.seed(settings.seed + EVAL_SEED_OFFSET)
-        if hyperparams.normalize is not None:
-            eval_env = VecNormalize(eval_env, training=False, norm_reward=False)
-        best = SaveFolder(save, lambda steps: out / "best")
-        callbacks.append(EvalCallback(eval_env, callback_on_new_best=best, n_eval_episodes=eval_episodes,
-                                      eval_freq=max(eval_freq // n_envs, 1), log_path=str(out),
-                                      deterministic=True, verbose=verbose))
+        policy = RLController(SavedAgent(out, model, model.get_vec_normalize_env(), settings, run.base, {}))
+        sim = settings.make_simulation(eval_episodes)
+        seeds = [settings.seed + EVAL_SEED_OFFSET + i for i in range(eval_episodes)]
+        evaluation = Evaluation(lambda: run_episodes(policy, sim, seeds), eval_freq, hyperparams.n_timesteps,
+                                lambda: training_env.env_steps,
+                                on_row=lambda rows: write_csv(out, rows), on_best=lambda: save(out / "best"))
+        callbacks.append(evaluation)
     if checkpoint_freq > 0:
         callbacks.append(SaveFolder(save, lambda steps: out / "checkpoints" / f"step_{steps}",
                                     every=max(checkpoint_freq // n_envs, 1)))
@@ -115,12 +159,54 @@ def train(settings: TrainSettings, out: str | Path, *, eval_freq: int = 20_000, 
     model.learn(total_timesteps=hyperparams.n_timesteps, callback=callbacks)
     wall = time.perf_counter() - start
     save(out)
-    env_time, env_steps = sum(t.seconds for t in timers), sum(t.steps for t in timers)
-    summary = {"policy_steps": int(model.num_timesteps), "env_steps": int(env_steps), "wall_time_s": wall,
-               "env_time_s": env_time, "env_share": env_time / wall, "env_steps_per_s": env_steps / wall,
-               "policy_steps_per_s": model.num_timesteps / wall}
+    eval_time = evaluation.seconds if evaluation is not None else 0.0
+    train_time = wall - eval_time
+    summary = {"policy_steps": int(model.num_timesteps), "env_steps": int(training_env.env_steps),
+               "n_envs": n_envs, "hold": settings.hold, "wall_time_s": wall, "eval_time_s": eval_time,
+               "train_time_s": train_time, "env_time_s": training_env.env_time,
+               "env_share": training_env.env_time / train_time,
+               "env_steps_per_s": training_env.env_steps / train_time,
+               "policy_steps_per_s": model.num_timesteps / train_time,
+               "load_average": list(os.getloadavg()), "cpu_count": os.cpu_count(), "threads": threads}
+    if evaluation is not None:
+        plot(out, evaluation.rows, f"{settings.tag}: {eval_episodes} evaluation episodes "
+                                   f"(seeds {seeds[0]}-{seeds[-1]})")
+        summary["final_evaluation"] = evaluation.rows[-1]
+        summary["best_evaluation"] = min(evaluation.rows, key=lambda r: (r["crashed"], r["sae_m"]))
     (out / "training.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def train(settings: TrainSettings, out: str | Path, *, force: bool = False, eval_freq: int | None = None,
+          eval_episodes: int = 5, checkpoint_freq: int = 0, progress: bool = True, verbose: int = 0,
+          threads: int = 1) -> dict[str, Any]:
+    """Train a policy as ``settings`` say and write its model folder to ``out``.
+
+    Args:
+        settings: the run.
+        out: output folder; FileExistsError if it holds files, unless ``force``.
+        force: overwrite the files of an earlier run in ``out``.
+        eval_freq: policy steps between evaluations of the deterministic policy on
+            ``eval_episodes`` episodes of the training task, run in lockstep at the env's
+            1 ms (seeds ``seed + 10000 + i``); also one at the start and one at the end.
+            They make the learning curve and ``best/``. None: a 20th of the run; 0: none.
+        eval_episodes: episodes per evaluation, >= 1.
+        checkpoint_freq: policy steps between checkpoints ``out/checkpoints/step_N``; 0 disables them.
+        progress: show a progress bar.
+        verbose: Stable-Baselines3 verbosity (0, 1 or 2).
+        threads: torch threads (``torch.set_num_threads``); one is the fastest for these
+            small networks on a 2-core machine, and does not stall when the cores are shared.
+
+    Returns:
+        The summary also written to ``out/training.json``: ``policy_steps``, ``env_steps``
+        (1 ms env steps), ``wall_time_s`` (of ``learn``), ``eval_time_s`` (of the
+        evaluations in it), ``train_time_s`` (their difference), ``env_time_s`` (inside the
+        training env), ``env_share``, ``env_steps_per_s`` and ``policy_steps_per_s`` (over
+        ``train_time_s``), ``load_average`` (1, 5, 15 min, at the end), the final and best evaluations.
+    """
+    out = prepare_folder(out, force)
+    return learn(build(settings, verbose=verbose), out, eval_freq=eval_freq, eval_episodes=eval_episodes,
+                 checkpoint_freq=checkpoint_freq, progress=progress, threads=threads)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -129,6 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="psp3-train", description="Train a Stable-Baselines3 policy (or a residual on a zoo controller) "
                                        "on PSP3-v0 and write a model folder for controllers.make('rl:PATH').")
     d = TrainSettings()
+    parser.add_argument("--version", action="version", version=f"psp3 {psp3_gym.__version__}")
     parser.add_argument("--algo", choices=ALGORITHMS, default=d.algo, help="algorithm (default: %(default)s)")
     parser.add_argument("--noise", type=float, default=d.noise,
                         help="Eq. 17 model noise alpha of the training env, in [0, 1] (default: %(default)s)")
@@ -139,6 +226,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--initial-error", type=float, default=d.initial_error,
                         help="largest initial joint displacement of a training episode, m, in [0, 0.02] "
                              "(default: %(default)s)")
+    parser.add_argument("--model-error", type=float, default=d.model_error,
+                        help="domain randomisation: each training episode draws its plant's masses and "
+                             "inertias as nominal x (1 + B r), r ~ U[-1, 1]; B in [0, 0.5] (default: %(default)s)")
+    parser.add_argument("--payload", type=float, default=d.payload,
+                        help="point mass at the training plant's tool tip, unknown to the model, kg, "
+                             "in [0, 1000] (default: %(default)s)")
     parser.add_argument("--control-period", type=float, default=d.control_period,
                         help="policy control period in s, a multiple of the env's 1 ms (default: %(default)s)")
     parser.add_argument("--residual", choices=[n for n in available() if not n.endswith(":PATH")], default=None,
@@ -152,13 +245,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=d.seed, help="seed (default: %(default)s)")
     parser.add_argument("--timesteps", type=int, default=None,
                         help="policy steps to train for (shortcut for --hyperparams n_timesteps=N)")
+    parser.add_argument("--n-envs", type=int, default=None,
+                        help="training envs stepped together (shortcut for --hyperparams n_envs=N)")
     parser.add_argument("--hyperparams", nargs="+", default=[], metavar="KEY=VALUE",
                         help="override entries of the hyperparameter file, e.g. learning_rate=1e-3 batch_size=128")
     parser.add_argument("--hyperparams-file", default=None, help="hyperparameter file (default: the package's)")
-    parser.add_argument("--out", default=None, help="output folder (default: results/rl/<algo>[-res-<base>]-<reference>-a<noise>-s<seed>)")
-    parser.add_argument("--eval-freq", type=int, default=20_000,
-                        help="policy steps between evaluations, 0 for none (default: %(default)s)")
-    parser.add_argument("--eval-episodes", type=int, default=1, help="episodes per evaluation (default: %(default)s)")
+    parser.add_argument("--out", default=None,
+                        help="output folder (default: results/rl/<algo>[-res-<base>]-<reference>-a<noise>-s<seed>)")
+    parser.add_argument("--force", action="store_true", help="overwrite the output folder of an earlier run")
+    parser.add_argument("--eval-freq", type=int, default=None,
+                        help="policy steps between evaluations, 0 for none (default: a 20th of the run)")
+    parser.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation (default: %(default)s)")
     parser.add_argument("--checkpoint-freq", type=int, default=0,
                         help="policy steps between checkpoints, 0 for none (default: %(default)s)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
@@ -168,39 +265,47 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``psp3-train``; bad arguments exit with status 2."""
+    """Entry point of ``psp3-train``; bad arguments exit with status 2 before any training."""
     parser = build_parser()
     args = parser.parse_args(argv)
     for name in ("eval_freq", "checkpoint_freq"):
-        if getattr(args, name) < 0:
+        if (getattr(args, name) or 0) < 0:
             parser.error(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
     for name in ("eval_episodes", "threads"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     try:
         overrides = parse_overrides(args.hyperparams)
-        if args.timesteps is not None:
-            overrides["n_timesteps"] = args.timesteps
+        for key, value in (("n_timesteps", args.timesteps), ("n_envs", args.n_envs)):
+            if value is not None:
+                overrides[key] = value
         settings = TrainSettings(algo=args.algo, noise=args.noise, reference=args.reference, duration=args.duration,
-                                 initial_error=args.initial_error, control_period=args.control_period,
-                                 residual=args.residual, action_scale=args.action_scale,
-                                 termination_penalty=args.termination_penalty, seed=args.seed,
-                                 hyperparams=overrides, hyperparams_file=args.hyperparams_file)
+                                 initial_error=args.initial_error, model_error=args.model_error, payload=args.payload,
+                                 control_period=args.control_period, residual=args.residual,
+                                 action_scale=args.action_scale, termination_penalty=args.termination_penalty,
+                                 seed=args.seed, hyperparams=overrides, hyperparams_file=args.hyperparams_file)
     except ValueError as exc:
         parser.error(f"{exc}")
+    out = Path(args.out) if args.out else Path("results") / "rl" / settings.tag
     try:
-        resolve(settings.algo, settings.hyperparams, settings.hyperparams_file)
+        prepare_folder(out, args.force)
+        run = build(settings, verbose=args.verbose)
     except ImportError as exc:
         parser.exit(1, f"psp3-train: {exc}\n")
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError) as exc:
         parser.error(f"{exc}")
-    out = Path(args.out) if args.out else Path("results") / "rl" / settings.tag
-    summary = train(settings, out, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
-                    checkpoint_freq=args.checkpoint_freq, progress=not args.no_progress, verbose=args.verbose,
-                    threads=args.threads)
+    summary = learn(run, out, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
+                    checkpoint_freq=args.checkpoint_freq, progress=not args.no_progress, threads=args.threads)
     print(f"model folder: {out}  (evaluate with controllers.make('rl:{out}'))")
-    print(f"{summary['policy_steps']} policy steps, {summary['env_steps']} env steps in {summary['wall_time_s']:.1f} s: "
-          f"{summary['env_steps_per_s']:.0f} env steps/s, {100 * summary['env_share']:.1f} % of the time in the env")
+    load = ", ".join(f"{x:.2f}" for x in summary["load_average"])
+    print(f"{summary['policy_steps']} policy steps, {summary['env_steps']} env steps in {summary['wall_time_s']:.1f} s "
+          f"({summary['eval_time_s']:.1f} s of evaluations): {summary['env_steps_per_s']:.0f} env steps/s, "
+          f"{summary['policy_steps_per_s']:.0f} policy steps/s with {summary['n_envs']} envs, "
+          f"{100 * summary['env_share']:.1f} % of the training time in the env; load average {load}")
+    if "final_evaluation" in summary:
+        final = summary["final_evaluation"]
+        print(f"final evaluation: mean tip error {final['mean_tip_error_mm']:.2f} mm, SAE {final['sae_m']:.3f} m, "
+              f"{final['crashed']} of {final['episodes']} episodes left the workspace")
     return 0
 
 

@@ -1,0 +1,64 @@
+"""The tracking task as a learning agent sees it: the observation features and the force map.
+
+Training (:class:`~controllers.rl.vec_env.TrackingVecEnv`) and evaluation
+(:class:`~controllers.rl.agent.RLController`) share these two functions, so the agent
+meets one task in both.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.base import Controller, split_observation
+from psp3_gym.simulation import OBS_SIZE
+
+FEATURE_SIZE = OBS_SIZE + 6
+"""Size of :func:`tracking_features`: the observation, ``q_ref - q`` and ``dq_ref - dq``."""
+
+
+def tracking_features(observation: np.ndarray) -> np.ndarray:
+    """The (15,) or (N, 15) env observation followed by the joint errors ``q_ref - q`` (m)
+    and ``dq_ref - dq`` (m/s): (21,) or (N, 21).
+
+    The errors are about 1e-4 of the joint positions; given only ``q`` and ``q_ref`` a
+    network (after per-feature normalisation) would have to subtract two nearly equal inputs.
+    """
+    obs = np.asarray(observation, dtype=np.float64)
+    q, dq, q_ref, dq_ref, _ = split_observation(obs)
+    return np.concatenate([obs, q_ref - q, dq_ref - dq], axis=-1)
+
+
+class ForceMap:
+    """Actuator forces (N) from a learned action ``a`` in ``[-1, 1]^3``:
+    ``tau = base(observation, model) + scale * clip(a, -1, 1)``.
+
+    Without a base it is a plain rescaling (``scale`` = the env's force limit); with one
+    (residual learning) the policy learns a bounded correction of ``scale`` N at most.
+
+    Args:
+        scale: force of a unit action, N.
+        base: zoo controller the learned action is added to, or None.
+    """
+
+    def __init__(self, scale: float, base: Controller | None = None):
+        if not (np.isfinite(scale) and scale > 0):
+            raise ValueError(f"scale must be a finite force > 0 N, got {scale!r}")
+        self.scale = float(scale)
+        self.base = base
+
+    def reset(self) -> None:
+        """Reset the base controller (start of an episode)."""
+        if self.base is not None:
+            self.base.reset()
+
+    def __call__(self, action: np.ndarray, observation: np.ndarray, model: dict | None = None) -> np.ndarray:
+        """Forces (N) for ``action`` (3,) or (N, 3) at ``observation`` (15,) or (N, 15);
+        ``model`` is the env's noisy ``info["model"]`` for a model-based base."""
+        learned = self.scale * np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        if self.base is None:
+            return learned
+        base_action, _ = self.base.predict(observation, model=model)
+        return base_action + learned
+
+
+__all__ = ["FEATURE_SIZE", "tracking_features", "ForceMap"]
