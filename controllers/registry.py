@@ -9,12 +9,20 @@ only when it is made, and default keyword arguments::
 
 A name ending in ``":"`` registers a prefix loader: ``make("rl:results/rl/sac")``
 calls the ``"rl:"`` entry point with the rest of the name (``"results/rl/sac"``).
+
+A package registers its controllers for every process (``psp3-eval``'s parallel workers
+included) by declaring them as entry points of the group :data:`ENTRY_POINT_GROUP` in
+its ``pyproject.toml``::
+
+    [project.entry-points."psp3.controllers"]
+    mine = "my_package.control:MyController"
 """
 
 from __future__ import annotations
 
 import difflib
 import importlib
+import importlib.metadata
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -51,6 +59,8 @@ class ControllerSpec:
 
 
 _SPECS: dict[str, ControllerSpec] = {}
+ENTRY_POINT_GROUP = "psp3.controllers"
+"""Entry-point group through which installed packages register controllers."""
 
 
 def register(name: str, entry_point: str | Callable[..., Controller], **kwargs) -> None:
@@ -114,4 +124,8 @@ register("pd", "controllers.classic:PDController")
 register("ctc", "controllers.classic:CTCController")
 register("t1-fctc", "controllers.fuzzy_ctc:FuzzyCTC", type2=False)
 register("it2-fctc", "controllers.fuzzy_ctc:FuzzyCTC", type2=True)
+register("pd-g", "controllers.classic:PDGravityController")
 register("rl:", "controllers.rl.agent:RLController.load")
+
+for _entry_point in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+    register(_entry_point.name, _entry_point.value)
