@@ -1,4 +1,5 @@
-"""Multiplicative model noise of the paper's Eq. 17: ``m_hat = m (1 + alpha r)``, ``r ~ U[-1, 1]``."""
+"""Multiplicative model noise of the paper's Eq. 17: ``m_hat = m (1 + alpha r)``, ``r ~ U[-1, 1]``
+(``docs/design.md``, "Model noise (Eq. 17)")."""
 
 from __future__ import annotations
 
