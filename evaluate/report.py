@@ -71,12 +71,13 @@ def _table2(exp: dict) -> list[str]:
     return lines
 
 
-def _performance(performance: list[dict], title: str) -> list[str]:
+def _performance(performance: list[dict], title: str, per_seed: bool = True) -> list[str]:
     if not performance:
         return []
-    rows = [[_label({**p, "controller": p["method"], "method": None}), f"{p['noise']:g}", fmt(p, 3),
-             ", ".join(f"{v:.3g}" for v in p["values"])] for p in performance]
-    return [f"{title}:", ""] + _table(["method", "α", "Eq. 18 (%)", "per seed"], rows) + [""]
+    rows = [[_label({**p, "controller": p["method"], "method": None}), f"{p['noise']:g}", fmt(p, 3)]
+            + ([", ".join(f"{v:.3g}" for v in p["values"])] if per_seed else []) for p in performance]
+    header = ["method", "α", "Eq. 18 (%)"] + (["per seed"] if per_seed else [])
+    return [f"{title}:", ""] + _table(header, rows) + [""]
 
 
 def _mismatch(exp: dict) -> list[str]:
@@ -106,11 +107,14 @@ def _mismatch(exp: dict) -> list[str]:
                   "(inertias unchanged), α = 0:", ""]
         lines += _table(["controller", "SAE (m), plant 0.14 % heavier", "SAE (m), nominal plant", "paper"], rows)
         ctc = next((c for c in case if c["controller"] == "ctc"), None)
-        if ctc is not None and ctc["sae"]["mean"] is not None:
-            lines += ["", f"A 0.14 % mass error turns the CTC's SAE from {fmt(ctc['nominal_sae'])} m into "
-                      f"{fmt(ctc['sae'])} m (paper: 0.5354 m): the paper's CTC number is what a model that is off by "
-                      "a fraction of a percent gives, not a property of computed-torque control."]
-    return lines + [""] + _performance(exp["performance"], "Eq. 18 (IT2 vs T1, %) per plant")
+        paper = PAPER_TABLE2[("ctc", 0.0)]
+        if ctc is not None and ctc["sae"]["mean"] is not None and ctc["nominal_sae"] is not None:
+            close = abs(ctc["sae"]["mean"] - paper) <= 0.05 * paper
+            lines += ["", f"The {100 * (factor - 1):.2f} % mass error turns the CTC's SAE from "
+                      f"{ctc['nominal_sae']['mean']:.4g} m into {ctc['sae']['mean']:.4g} m (paper: {paper} m)"
+                      + (": the paper's CTC number is what a model off by a fraction of a percent gives."
+                         if close else ", which does not reproduce the paper's number (on this reference).")]
+    return lines + [""] + _performance(exp["performance"], "Eq. 18 (IT2 vs T1, %) per plant", per_seed=False)
 
 
 def _sensitivity(exp: dict) -> list[str]:
@@ -232,8 +236,8 @@ def render(results: dict) -> str:
     for name, exp in exps.items():
         s = exp["settings"]
         seeds = s["seeds"]
-        seed_text = f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 2 \
-            else ", ".join(map(str, seeds))
+        seed_text = f"{seeds[0]}-{seeds[-1]}" if list(seeds) == list(range(seeds[0], seeds[-1] + 1)) \
+            and len(seeds) > 2 else ", ".join(map(str, seeds))
         plant = "" if list(s["model_error"]) == [0.0] and list(s["payload"]) == [0.0] else \
             f"; β {', '.join(f'{b:g}' for b in s['model_error'])}; payload {', '.join(f'{p:g}' for p in s['payload'])} kg"
         lines.append(f"- {name}: controllers {', '.join(s['controllers'])}; methods {', '.join(s['methods'])}; "
