@@ -25,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 
 import controllers
-import psp3_gym  # noqa: F401  (registers PSP3-v0)
+import psp3_gym
 from psp3_gym import _task
 
 BASELINE = json.loads((Path(__file__).with_name("baseline.json")).read_text())
@@ -51,7 +51,7 @@ def ctc_actions(steps: int = 4000) -> np.ndarray:
     for _ in range(steps):
         action, _ = ctc.predict(obs, model=info["model"])
         actions.append(action)
-        obs, _, terminated, truncated, info = env.step(action)
+        obs, _, _terminated, _truncated, info = env.step(action)
     return np.array(actions)
 
 

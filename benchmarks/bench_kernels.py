@@ -66,8 +66,8 @@ def main() -> None:
         TAU = rng.uniform(-200.0, 200.0, (n, 3))
         M0, C0, G0 = K.batch_model(Q, DQ, geometry, body)
         calls = max(5, 2000 // n)
-        t = median_time(lambda: K.batch_step(Q, DQ, TAU, M0, C0, G0, 1e-3, 1, geometry, body, limits),
-                        calls, args.repeats)
+        t = median_time(lambda Q=Q, DQ=DQ, TAU=TAU, M0=M0, C0=C0, G0=G0: K.batch_step(
+            Q, DQ, TAU, M0, C0, G0, 1e-3, 1, geometry, body, limits), calls, args.repeats)
         old = BASELINE["batch_step_us_per_sample"][str(n)]
         print(f"batch_step N={n:<5d}       {t / n * 1e6:8.3f} us / sample  ({t * 1e6:9.1f} us / call)"
               f"   0.1.0: {old} us -> x{old / (t / n * 1e6):.2f}")

@@ -17,6 +17,7 @@ from evaluate import sensitivity
 from evaluate.execution import Job
 from evaluate.plan import BUDGET_MS, PAPER_CONTROLLERS, SWEEP_NOISE, TIMING_SEEDS, Settings
 from evaluate.stats import aggregate, interval, performance_by_seed
+
 CLAIMS = {
     1: "CTC is the best controller without noise (alpha = 0)",
     2: "IT2 fuzzy CTC is better than T1 at alpha = 0",
@@ -160,7 +161,7 @@ def _claim5(records, performance, methods) -> dict:
             holds[m] = False
             continue
         peak = max(entries, key=lambda a: entries[a]["mean"])
-        values = {a: dict(zip(e["seeds"], e["values"])) for a, e in entries.items()}
+        values = {a: dict(zip(e["seeds"], e["values"], strict=False)) for a, e in entries.items()}
         rivals = []
         for a in entries:  # the peak must beat every level outside 25-35 % on paired seeds
             if abs(a - 0.30) > 0.05 + 1e-9:

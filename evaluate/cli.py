@@ -199,7 +199,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             common[name] = getattr(args, name)
     names = IN_ALL if args.command == "all" else (args.command,)
     experiments = {name: default_settings(name, **common) for name in names}
-    results, tally = run(args.command, experiments, out, args.jobs)
+    _results, tally = run(args.command, experiments, out, args.jobs)
     total = tally.computed + tally.reused
     print(f"{total} runs: {tally.computed} computed, {tally.reused} reused, {tally.failed} failed; "
           f"report: {out / 'report.md'} (results.json, results.csv beside it)")

@@ -49,7 +49,7 @@ class Tally:
     reused: int = 0
     failed: int = 0
 
-    def add(self, other: "Tally") -> None:
+    def add(self, other: Tally) -> None:
         self.computed += other.computed
         self.reused += other.reused
         self.failed += other.failed

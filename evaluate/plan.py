@@ -6,7 +6,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 from typing import NamedTuple
 
@@ -28,7 +28,7 @@ BUDGET_MS = 2.0
 """The paper's real-time budget per control step, ms."""
 
 
-@lru_cache(maxsize=None)
+@cache
 def controller_methods(name: str) -> tuple[str | None, ...]:
     """The rule-learning variants of controller ``name``, ``(None,)`` if it has none."""
     factory = controllers.spec(name).load()

@@ -62,12 +62,12 @@ def _table2(exp: dict) -> list[str]:
     lines = ["## Table 2: SAE of the tool tip", "",
              "Mean ± half-width of the 95% Student-t interval over the seeds; the paper ran each setting once."
              + ("" if paper_task else " The paper's values are for the full ellipse only: not shown."), ""]
-    lines += _table(header, rows) + ["", "Other measures (mean ± 95% CI half-width):", ""]
+    lines += [*_table(header, rows), "", "Other measures (mean ± 95% CI half-width):", ""]
     header = ["controller", "α"] + [name for _, name in _OTHER_MEASURES]
     rows = [[label, f"{a:g}"] + [fmt(cells[label, a]["measures"][m]) for m, _ in _OTHER_MEASURES]
             for label in labels for a in noises if (label, a) in cells]
     lines += _table(header, rows)
-    lines += [""] + _performance(exp["performance"], "Eq. 18 (IT2 vs T1, %) per seed pair")
+    lines += ["", *_performance(exp["performance"], "Eq. 18 (IT2 vs T1, %) per seed pair")]
     return lines
 
 
@@ -77,7 +77,7 @@ def _performance(performance: list[dict], title: str, per_seed: bool = True) -> 
     rows = [[_label({**p, "controller": p["method"], "method": None}), f"{p['noise']:g}", fmt(p, 3)]
             + ([", ".join(f"{v:.3g}" for v in p["values"])] if per_seed else []) for p in performance]
     header = ["method", "α", "Eq. 18 (%)"] + (["per seed"] if per_seed else [])
-    return [f"{title}:", ""] + _table(header, rows) + [""]
+    return [f"{title}:", "", *_table(header, rows), ""]
 
 
 def _mismatch(exp: dict) -> list[str]:
@@ -96,7 +96,7 @@ def _mismatch(exp: dict) -> list[str]:
             rows = [[label] + [fmt(cells[label, noise, v]["measures"]["sae"]) if (label, noise, v) in cells else "–"
                                for v in values] for label in labels]
             lines += [f"α = {noise:g}, SAE against {name}:", ""]
-            lines += _table(["controller"] + [f"{v:g}" for v in values], rows) + [""]
+            lines += [*_table(["controller"] + [f"{v:g}" for v in values], rows), ""]
     case = exp.get("paper_case", [])
     if case:
         factor = exp["paper_case_mass_factor"]
@@ -114,7 +114,7 @@ def _mismatch(exp: dict) -> list[str]:
                       f"{ctc['nominal_sae']['mean']:.4g} m into {ctc['sae']['mean']:.4g} m (paper: {paper} m)"
                       + (": the paper's CTC number is what a model off by a fraction of a percent gives."
                          if close else ", which does not reproduce the paper's number (on this reference).")]
-    return lines + [""] + _performance(exp["performance"], "Eq. 18 (IT2 vs T1, %) per plant", per_seed=False)
+    return [*lines, "", *_performance(exp["performance"], "Eq. 18 (IT2 vs T1, %) per plant", per_seed=False)]
 
 
 def _sensitivity(exp: dict) -> list[str]:
@@ -134,14 +134,14 @@ def _sensitivity(exp: dict) -> list[str]:
                      f"{p['n_worse']}/{p['n_cells']}", best_text, region])
     lines += _table(["method", "α", "panel", "IT2 better (CI > 0)", "IT2 worse (CI < 0)", "best cell",
                      "cells where IT2 is better (sigma, value)"], rows)
-    return lines + [""]
+    return [*lines, ""]
 
 
 def _claims(exp: dict) -> list[str]:
     rows = [[str(c["claim"]), c["statement"], c["numbers"], f"**{c['verdict']}**", c["reason"]] for c in exp["claims"]]
-    return ([f"## The paper's claims over {exp['seeds']} seeds", "",
-             "Numbers: mean [95% Student-t interval] over the seeds; Eq. 18 is computed per seed pair.", ""]
-            + _table(["#", "claim", "measured", "verdict", "reason"], rows) + [""])
+    return [f"## The paper's claims over {exp['seeds']} seeds", "",
+            "Numbers: mean [95% Student-t interval] over the seeds; Eq. 18 is computed per seed pair.", "",
+            *_table(["#", "claim", "measured", "verdict", "reason"], rows), ""]
 
 
 def _timing(exp: dict) -> list[str]:
@@ -154,11 +154,11 @@ def _timing(exp: dict) -> list[str]:
                      fmt(m["step_time_max_ms"], 3),
                      "–" if p99 is None else ("yes" if p99 <= budget else "no"),
                      PAPER_TABLE3.get(e["controller"], "–")])
-    return (["## Table 3: compute time of one control step", "",
-             f"Wall time of one control step (ms), measured alone in one process, mean ± 95% CI over seeds "
-             f"of each episode's median, 99th percentile and maximum; budget {budget:g} ms. For the CTC it "
-             "includes evaluating M, C, G and their Eq. 17 perturbation.", ""]
-            + _table(["controller", "α", "median", "p99", "max", f"p99 ≤ {budget:g} ms", "paper"], rows) + [""])
+    return ["## Table 3: compute time of one control step", "",
+            f"Wall time of one control step (ms), measured alone in one process, mean ± 95% CI over seeds "
+            f"of each episode's median, 99th percentile and maximum; budget {budget:g} ms. For the CTC it "
+            "includes evaluating M, C, G and their Eq. 17 perturbation.", "",
+            *_table(["controller", "α", "median", "p99", "max", f"p99 ≤ {budget:g} ms", "paper"], rows), ""]
 
 
 def _sweep(exp: dict) -> list[str]:
@@ -173,7 +173,7 @@ def _sweep(exp: dict) -> list[str]:
         columns.append((f"Eq. 18 {m} (%)", lambda a, m=m: perf.get((m, a))))
     rows = [[f"{a:g}"] + [_cell(get(a)) for _, get in columns] for a in noises]
     lines = ["## Fig. 12: SAE and Eq. 18 against the noise level", "", "![sweep](sweep.png)", ""]
-    lines += _table(["α"] + [h for h, _ in columns], rows) + ["", f"Paper: {PAPER_FIG12}", ""]
+    lines += [*_table(["α"] + [h for h, _ in columns], rows), "", f"Paper: {PAPER_FIG12}", ""]
     for m in methods:
         entries = [perf[m, a] for a in noises if (m, a) in perf]
         better = [f"{e['noise']:g}" for e in entries if e["ci_low"] is not None and e["ci_low"] > 0]
@@ -184,7 +184,7 @@ def _sweep(exp: dict) -> list[str]:
                      f"{', '.join(better) or 'none'}; worse (CI below 0) at α = {', '.join(worse) or 'none'}; "
                      "biggest mean gain for α > 0: "
                      + ("–" if best is None else f"{best['mean']:.3g} % at α = {best['noise']:g}") + ".")
-    return lines + [""]
+    return [*lines, ""]
 
 
 def _cell(entry: dict | None) -> str:
@@ -202,12 +202,12 @@ def _surfaces(exp: dict) -> list[str]:
     rows = [[s["method"], s["controller"], s["element"], f"{s['min']:.4g} .. {s['max']:.4g}", f"{s['roughness']:.3g}",
              f"{s['mean_width']:.3g}"] for s in exp["surfaces"] if s["error"] is None]
     errors = [f"- {s['controller']} ({s['method']}): {s['error']}" for s in exp["surfaces"] if s["error"]]
-    return (_figures(f"Fig. 11: control surfaces at α = {exp['noise']:g} (seed {exp['seed']})", exp)
-            + ["Midpoint surfaces on a "
-               f"{exp['points']}×{exp['points']} grid of the training domain, zero velocities; roughness = RMS of "
-               "the second differences along the grid axes (element units, lower is smoother); width = mean "
-               "width of the IT2 interval.", ""]
-            + _table(["method", "controller", "element", "range", "roughness", "width"], rows) + [""] + errors)
+    return [*_figures(f"Fig. 11: control surfaces at α = {exp['noise']:g} (seed {exp['seed']})", exp),
+            "Midpoint surfaces on a "
+            f"{exp['points']}×{exp['points']} grid of the training domain, zero velocities; roughness = RMS of "
+            "the second differences along the grid axes (element units, lower is smoother); width = mean "
+            "width of the IT2 interval.", "",
+            *_table(["method", "controller", "element", "range", "roughness", "width"], rows), "", *errors]
 
 
 def _failures(runs: list[dict]) -> list[str]:

@@ -20,7 +20,7 @@ import traceback
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -73,7 +73,7 @@ class RunSpec:
 
     @classmethod
     def make(cls, controller: str, method: str | None, noise: float, seed: int, *, params=(), fit=(),
-             plant=None, **fields) -> "RunSpec":
+             plant=None, **fields) -> RunSpec:
         """A spec with ``params`` and ``fit`` given as dicts (or pairs) and ``plant`` as any sequence."""
         return cls(controller, method, float(noise), int(seed), params=_options(params), fit=_options(fit),
                    plant=None if plant is None else tuple(float(f) for f in plant), **fields)
@@ -138,7 +138,7 @@ def _files_digest(path: Path) -> str:
     return h.hexdigest()[:20]
 
 
-@lru_cache(maxsize=None)
+@cache
 def _controller_identity(name: str, kwargs: tuple) -> str:
     """Digest of what defines a controller before any fit: its config, and for a prefix
     loader (``rl:PATH``) the files at the path."""
@@ -358,7 +358,7 @@ def execute_batch(specs: Sequence[RunSpec], out: Path, trace: bool = False) -> l
             stacked = type(ctrls[0]).stack(ctrls)
             env = PSP3VectorEnv(num_envs=len(specs), **specs[0].env_kwargs())
             episodes = run_batch_episode(env, stacked, [spec.seed for spec in specs])
-            for record, episode, (ctrl, note) in zip(records, episodes, built):
+            for record, episode, (ctrl, note) in zip(records, episodes, built, strict=False):
                 _finish(record, episode, ctrl.config(), note, caught, out, trace)
         except Exception:
             error = traceback.format_exc()

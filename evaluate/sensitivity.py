@@ -62,7 +62,7 @@ def plan(settings: Settings) -> list[Job]:
 def _pair(record: dict) -> tuple:
     """T1 and IT2 runs pair when all but the controller and its blur and spread agree."""
     fields = tuple(record.get(f) for f in GROUP_FIELDS if f not in ("controller", "params", "plant", "fit"))
-    return fields + (record["params"]["sigma_fraction"],)
+    return (*fields, record["params"]["sigma_fraction"])
 
 
 def summarize(settings: Settings, records: list[dict], out: Path) -> dict:
@@ -102,7 +102,7 @@ def summarize(settings: Settings, records: list[dict], out: Path) -> dict:
 def _region(mean, low, high, sigmas, values, axis) -> dict:
     """Where IT2 is significantly better (95 % CI above 0) and the best cell."""
     better = [{"sigma_fraction": sigmas[i], axis: values[j], "mean": float(mean[i, j])}
-              for i, j in zip(*np.nonzero(low > 0))]
+              for i, j in zip(*np.nonzero(low > 0), strict=False)]
     best = None
     if np.isfinite(mean).any():
         i, j = np.unravel_index(np.nanargmax(mean), mean.shape)

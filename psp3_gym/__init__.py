@@ -3,10 +3,7 @@
 Importing this package registers ``PSP3-v0``.
 """
 
-__version__ = "0.2.0"
-"""The version of the psp3 distribution (read by the CLIs and written into results)."""
-
-from gymnasium.envs.registration import register, registry  # noqa: E402
+from gymnasium.envs.registration import register, registry
 
 from psp3_gym.env import PSP3Env
 from psp3_gym.params import RobotParams
@@ -15,9 +12,24 @@ from psp3_gym.robot import PSP3Robot
 from psp3_gym.simulation import OBS_SIZE
 from psp3_gym.vector_env import PSP3VectorEnv
 
+__version__ = "0.2.0"
+"""The version of the psp3 distribution (read by the CLIs and written into results)."""
+
 if "PSP3-v0" not in registry:
     register(id="PSP3-v0", entry_point="psp3_gym.env:PSP3Env",
              vector_entry_point="psp3_gym.vector_env:PSP3VectorEnv")
 
-__all__ = ["__version__", "PSP3Env", "PSP3VectorEnv", "PSP3Robot", "RobotParams", "HarmonicReference", "JointTrajectory",
-           "ellipse", "figure_eight", "random_smooth", "make_reference", "OBS_SIZE"]
+__all__ = [
+    "OBS_SIZE",
+    "HarmonicReference",
+    "JointTrajectory",
+    "PSP3Env",
+    "PSP3Robot",
+    "PSP3VectorEnv",
+    "RobotParams",
+    "__version__",
+    "ellipse",
+    "figure_eight",
+    "make_reference",
+    "random_smooth",
+]

@@ -92,7 +92,7 @@ def pack_body(leg_mass, star_mass, payload, gravity, inertia) -> np.ndarray:
     """``bodies`` rows (N, 7) from per-robot values (scalars or (N,), ``inertia`` (3,) or (N, 3))."""
     leg_mass, star_mass, payload, gravity = np.broadcast_arrays(
         *(np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in (leg_mass, star_mass, payload, gravity)))
-    inertia = np.broadcast_to(np.asarray(inertia, dtype=np.float64), leg_mass.shape + (3,))
+    inertia = np.broadcast_to(np.asarray(inertia, dtype=np.float64), (*leg_mass.shape, 3))
     return np.ascontiguousarray(np.column_stack([leg_mass, star_mass, payload, gravity, inertia]))
 
 

@@ -51,4 +51,5 @@ class Generators:
 
     def same(self, generators: Sequence[np.random.Generator]) -> bool:
         """Whether ``generators`` are exactly the held ones (identity, in order)."""
-        return generators is self._source or len(generators) == len(self.generators) and all(a is b for a, b in zip(generators, self.generators))
+        return generators is self._source or (len(generators) == len(self.generators) and all(
+            a is b for a, b in zip(generators, self.generators, strict=True)))

@@ -29,9 +29,22 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from psp3_gym._kernels import (
+    JIT,
+    body_of,
+    finite,
+    geometry_of,
+    in_workspace,
+    integrate,
+    limits_of,
+    model,
+    mv,
+    solve3,
+    sub,
+    tool_tip,
+    vec,
+)
 from psp3_gym._rng import next_double
-from psp3_gym._kernels import (JIT, body_of, finite, geometry_of, in_workspace, integrate, limits_of, model, mv,
-                               rows, solve3, sub, tool_tip, vec)
 
 MODEL_SIZE = 21
 """Elements of ``M`` (9, row-major), ``C`` (9, row-major) and ``G`` (3), in that order."""

@@ -16,7 +16,7 @@ def perturb_model(M: np.ndarray, C: np.ndarray, G: np.ndarray, noise_level: floa
     if noise_level == 0.0:
         return M.copy(), C.copy(), G.copy()
     lead = G.shape[:-1]
-    r = rng.uniform(-1.0, 1.0, size=lead + (21,))
+    r = rng.uniform(-1.0, 1.0, size=(*lead, 21))
     scale = 1.0 + noise_level * r
-    return (M * scale[..., 0:9].reshape(lead + (3, 3)), C * scale[..., 9:18].reshape(lead + (3, 3)),
+    return (M * scale[..., 0:9].reshape((*lead, 3, 3)), C * scale[..., 9:18].reshape((*lead, 3, 3)),
             G * scale[..., 18:21])

@@ -88,7 +88,7 @@ class RobotParams:
         """Inertia rotating with the star, in the star frame (star + 6 S-joint parts), kg m^2."""
         return np.diag(np.asarray(self.star_inertia) + 6 * np.asarray(self.sjoint_inertia))
 
-    def scaled(self, factors) -> "RobotParams":
+    def scaled(self, factors) -> RobotParams:
         """These parameters with each of :data:`UNCERTAIN_FIELDS` multiplied by its factor
         (five positive numbers, in that order; an inertia is scaled as a whole)."""
         factors = np.asarray(factors, dtype=np.float64)
@@ -96,7 +96,7 @@ class RobotParams:
             raise ValueError(f"factors must be {len(UNCERTAIN_FIELDS)} finite numbers > 0 for "
                              f"{', '.join(UNCERTAIN_FIELDS)}, got {factors!r}")
         changes = {}
-        for name, f in zip(UNCERTAIN_FIELDS, factors.tolist()):
+        for name, f in zip(UNCERTAIN_FIELDS, factors.tolist(), strict=False):
             value = getattr(self, name)
             changes[name] = tuple(f * v for v in value) if isinstance(value, tuple) else f * value
         return replace(self, **changes)

@@ -48,7 +48,7 @@ class Renderer:
         low, high = p.stroke
         for (x, y) in base:
             ax.plot([x, x], [y, y], [low, high], color="0.6", lw=3)
-        P, R, _ = self.robot.forward_kinematics(q)
+        P, _R, _ = self.robot.forward_kinematics(q)
         S = np.column_stack([base, q])
         for Si in S:
             ax.plot(*np.stack([P, Si]).T, color="tab:blue", lw=2)

@@ -155,7 +155,7 @@ class BatchSimulation:
         m = self.model[index].copy()
         lead = m.shape[:-1]
         steps = self.step_index[index]
-        return {"model": {"M": m[..., 0:9].reshape(lead + (3, 3)), "C": m[..., 9:18].reshape(lead + (3, 3)),
+        return {"model": {"M": m[..., 0:9].reshape((*lead, 3, 3)), "C": m[..., 9:18].reshape((*lead, 3, 3)),
                           "G": m[..., 18:21].copy()},
                 "tip": self.tip[index].copy(), "tip_ref": self.trajectory.tip[steps].copy(),
                 "tip_error": self.tip_error[index].copy(), "time": self.trajectory.t[steps],

@@ -15,9 +15,9 @@ PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), ROOT / "CHAN
 def _options(parser) -> set[str]:
     found = {s for action in parser._actions for s in action.option_strings if s.startswith("--")}
     for action in parser._actions:
-        for sub in getattr(action, "choices", None) or {}:
-            if hasattr(action.choices[sub], "_actions"):
-                found |= _options(action.choices[sub])
+        if isinstance(action.choices, dict):  # subcommands
+            for sub in action.choices.values():
+                found |= _options(sub)
     return found - {"--help"}
 
 

@@ -25,7 +25,7 @@ def rollout(env, seed, actions):
     obs, info = env.reset(seed=seed)
     out = [(obs, info["model"]["M"])]
     for a in actions:
-        obs, reward, terminated, truncated, info = env.step(a)
+        obs, reward, _terminated, _truncated, info = env.step(a)
         out.append((obs, info["model"]["M"], reward))
     return out
 
@@ -78,8 +78,8 @@ def test_same_seed_same_episode_bit_for_bit():
     env = PSP3Env(noise_level=0.3, initial_error=0.002, reference=SHORT)
     actions = np.random.default_rng(0).uniform(-50, 150, size=(20, 3))
     a, b = rollout(env, 11, actions), rollout(env, 11, actions)
-    for x, y in zip(a, b):
-        for u, v in zip(x, y):
+    for x, y in zip(a, b, strict=False):
+        for u, v in zip(x, y, strict=False):
             np.testing.assert_array_equal(u, v)
     c = rollout(env, 12, actions)
     assert not np.array_equal(a[5][1], c[5][1])
@@ -117,7 +117,7 @@ def test_reward_terms_and_truncation():
     env = PSP3Env(reference=SHORT, force_penalty=0.5)
     env.reset(seed=0)
     for step in range(50):
-        obs, reward, terminated, truncated, info = env.step(np.array([100.0, 0.0, -600.0]))
+        _obs, reward, terminated, truncated, info = env.step(np.array([100.0, 0.0, -600.0]))
         assert reward == pytest.approx(info["reward_tip"] + info["reward_force"])
         assert info["reward_tip"] == pytest.approx(-info["tip_error"] / 1e-3)
         assert info["reward_force"] == pytest.approx(-0.5 * (0.2**2 + 1.0))  # -600 N is clipped to -500 N
@@ -131,7 +131,7 @@ def test_leaving_the_workspace_terminates_with_finite_observation():
     env = PSP3Env(reference=dataclasses.replace(SHORT, duration=0.5))
     env.reset(seed=0)
     for _ in range(500):
-        obs, reward, terminated, truncated, info = env.step(np.array([500.0, -500.0, 500.0]))
+        obs, reward, terminated, _truncated, _info = env.step(np.array([500.0, -500.0, 500.0]))
         assert np.isfinite(obs).all() and np.isfinite(reward)
         if terminated:
             break
@@ -141,7 +141,7 @@ def test_leaving_the_workspace_terminates_with_finite_observation():
 def test_non_finite_actions_do_not_crash():
     env = PSP3Env(reference=SHORT)
     env.reset(seed=0)
-    obs, reward, terminated, truncated, info = env.step(np.array([np.nan, np.inf, 87.0]))
+    obs, _reward, _terminated, _truncated, info = env.step(np.array([np.nan, np.inf, 87.0]))
     assert np.isfinite(obs).all()
     np.testing.assert_array_equal(info["tau"], [0.0, 0.0, 87.0])
 
@@ -213,14 +213,14 @@ def test_vector_copy_i_replays_the_single_env_seeded_s_plus_i(kwargs):
     for i in range(n):
         single = single_episode(seed + i, actions[:, i], **kwargs)
         assert len(single) == len(rows) == 52
-        for vector_row, single_row in zip(rows, single):
-            for v, s in zip(vector_row, single_row):
+        for vector_row, single_row in zip(rows, single, strict=False):
+            for v, s in zip(vector_row, single_row, strict=False):
                 np.testing.assert_array_equal(v[i], s)  # bit for bit, noise and plant draws included
 
 
 def test_vector_env_takes_a_list_of_seeds():
     venv = psp3_gym.PSP3VectorEnv(num_envs=2, noise_level=0.2, reference=SHORT)
-    obs_list, info_list = venv.reset(seed=[7, 3])
+    _obs_list, info_list = venv.reset(seed=[7, 3])
     _, info_int = venv.reset(seed=7)
     np.testing.assert_array_equal(info_list["model"]["M"][0], info_int["model"]["M"][0])
     single = PSP3Env(noise_level=0.2, reference=SHORT)

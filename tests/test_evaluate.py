@@ -178,8 +178,9 @@ def test_ctc_step_time_includes_evaluating_the_model(tmp_path, monkeypatch):
     assert ctc["step_time_median_ms"] >= 2.0 > pd["step_time_median_ms"]
 
 
-BATCHED = [("pd", None, {}), ("pd-g", None, {"model_error": 0.1}), ("ctc", None, {"payload": 1.0}),
+BATCHED = [("pd", None, {"model_error": 0.1}), ("pd-g", None, {"model_error": 0.1}), ("ctc", None, {"payload": 1.0}),
            ("t1-fctc", "max", {}), ("it2-fctc", "mean", {"model_error": 0.05})]
+"""Every controller of the zoo, each with a plant (PD meets randomness only through it)."""
 
 
 @pytest.mark.parametrize("controller, method, plant", BATCHED)
@@ -187,11 +188,14 @@ def test_batched_seeds_give_the_runs_of_the_one_episode_loop(tmp_path, controlle
     specs = [RunSpec.make(controller, method, 0.25, seed, duration=0.2, **plant) for seed in (0, 3, 4)]
     batch = execute_batch(specs, tmp_path / "batch")
     assert all(r["status"] == "ok" for r in batch), batch[0]["error"]
-    for record, spec in zip(batch, specs):
+    for record, spec in zip(batch, specs, strict=False):
         alone = execute(spec, tmp_path / "alone")
         assert record["key"] == alone["key"] and record["fingerprint"] == alone["fingerprint"]
         for measure in ("sae", "joint_sae", "max_tip_error_mm", "rms_force", "torque_width_mean"):
-            assert record[measure] == pytest.approx(alone[measure], rel=1e-12, abs=0), measure
+            if alone[measure] is None:
+                assert record[measure] is None
+            else:
+                assert record[measure] == pytest.approx(alone[measure], rel=1e-12, abs=0), measure
         assert record["step_time_median_ms"] is None and record["batch_size"] == 3
     assert len({r["sae"] for r in batch}) == 3  # the seeds really differ (noise, plant or training)
 
@@ -259,12 +263,12 @@ def test_run_keys_name_the_setting_and_fingerprints_cover_the_controller(tmp_pat
 
 def test_a_stored_run_is_reused_only_while_its_fingerprint_matches(tmp_path, monkeypatch):
     jobs = [Job(RunSpec.make("ctc", None, 0.25, s, duration=SHORT)) for s in (0, 1)]
-    records, tally = execute_jobs(jobs, tmp_path, n_jobs=1)
+    _, tally = execute_jobs(jobs, tmp_path, n_jobs=1)
     assert (tally.computed, tally.reused, tally.failed) == (2, 0, 0)
-    records, tally = execute_jobs(jobs, tmp_path, n_jobs=1)
+    _, tally = execute_jobs(jobs, tmp_path, n_jobs=1)
     assert (tally.computed, tally.reused) == (0, 2)
     monkeypatch.setattr(runner, "__version__", "99.0")
-    records, tally = execute_jobs(jobs, tmp_path, n_jobs=1)
+    _records, tally = execute_jobs(jobs, tmp_path, n_jobs=1)
     assert (tally.computed, tally.reused) == (2, 0)
     assert all(storage.load_run(tmp_path, j.spec.key)["fingerprint"] == runner.fingerprint(j.spec) for j in jobs)
 

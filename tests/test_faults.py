@@ -4,7 +4,6 @@ random steps. Each case states the behaviour it pins down."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -155,7 +154,7 @@ def test_stepping_an_ended_episode_asks_for_reset():
         env.step(np.zeros(3))  # never reset
     env.reset(seed=0)
     for _ in range(500):
-        _, _, terminated, truncated, _ = env.step(np.array([500.0, -500.0, 500.0]))
+        _, _, terminated, _truncated, _ = env.step(np.array([500.0, -500.0, 500.0]))
         if terminated:
             break
     assert terminated

@@ -144,7 +144,7 @@ def test_no_controller_of_the_zoo_can_read_the_plant():
         obs, info = env.reset(seed=2)
         for _ in range(20):
             exact = PSP3Robot().dynamics(obs[0:3], obs[3:6])
-            for key, value in zip("MCG", exact):
+            for key, value in zip("MCG", exact, strict=False):
                 ratio = info["model"][key][np.abs(value) > 1e-9] / value[np.abs(value) > 1e-9]
                 assert np.all(np.abs(ratio - 1) <= alpha * (1 + 1e-12))
             obs, *_, info = env.step(np.full(3, 90.0))
@@ -160,7 +160,7 @@ def test_no_controller_of_the_zoo_can_read_the_plant():
 def test_fuzzy_training_uses_the_nominal_model_only():
     from controllers.fuzzy_ctc import record_training_data
 
-    X, Y = record_training_data(SHORT, training_noise=0.0, seed=0)
+    _X, Y = record_training_data(SHORT, training_noise=0.0, seed=0)
     env = PSP3Env(reference=SHORT)
     obs, _ = env.reset(seed=0)
     M, C, G = PSP3Robot().dynamics(obs[0:3], obs[3:6])

@@ -32,7 +32,7 @@ def angular_velocity(robot, q, dq):
 
 def test_reference_values_of_the_design(robot):
     q = np.array([0.30, 0.33, 0.28])
-    P, R, rho = robot.forward_kinematics(q)
+    P, _R, _rho = robot.forward_kinematics(q)
     # tolerances are half a unit of the last digit the design card gives
     np.testing.assert_allclose(P[:2], [1.13e-3, -0.26e-3], atol=0.005e-3)
     assert P[2] == pytest.approx(0.3033, abs=0.00005)
@@ -66,11 +66,11 @@ def test_leg_closure_and_fermat_angles(q):
 def test_uniform_lift_moves_the_star_and_nothing_else(robot):
     q, dq = random_states(5, seed=1)
     lift = 0.037
-    P0, R0, rho0 = robot.forward_kinematics(q)
-    P1, R1, rho1 = robot.forward_kinematics(q + lift)
+    P0, R0, _rho0 = robot.forward_kinematics(q)
+    P1, R1, _rho1 = robot.forward_kinematics(q + lift)
     np.testing.assert_allclose(P1 - P0, np.tile([0, 0, lift], (5, 1)), atol=1e-14)
     np.testing.assert_allclose(R1, R0, atol=1e-14)
-    for a, b in zip(robot.dynamics(q, dq), robot.dynamics(q + lift, dq)):
+    for a, b in zip(robot.dynamics(q, dq), robot.dynamics(q + lift, dq), strict=False):
         np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-11)
 
 
@@ -122,7 +122,7 @@ def test_md_minus_2c_is_not_trivially_zero(robot):
 @given(q=q_strategy, dq=dq_strategy)
 def test_coriolis_times_velocity_is_the_bias_of_the_acceleration_analysis(q, dq):
     for robot in ROBOTS:
-        M, C, G = robot.dynamics(q, dq)
+        _M, C, G = robot.dynamics(q, dq)
         np.testing.assert_allclose(C @ dq + G, robot.bias_force(q, dq), rtol=1e-12, atol=1e-10)
 
 
@@ -139,7 +139,7 @@ def test_gravity_is_the_gradient_of_the_potential(q):
 def test_kinetic_energy_is_the_sum_over_bodies(q, dq):
     for robot in ROBOTS:
         p = robot.params
-        v = central_difference(lambda x: robot.forward_kinematics(x)[0], q, dq)
+        v = central_difference(lambda x, robot=robot: robot.forward_kinematics(x)[0], q, dq)
         w = angular_velocity(robot, q, dq)
         R = robot.forward_kinematics(q)[1]
         v_tip = central_difference(robot.tool_tip, q, dq)
@@ -186,7 +186,7 @@ def test_batches_equal_single_evaluations(robot):
     q, dq = random_states(4, seed=5)
     batched = robot.dynamics(q, dq)
     for k in range(4):
-        for a, b in zip(batched, robot.dynamics(q[k], dq[k])):
+        for a, b in zip(batched, robot.dynamics(q[k], dq[k]), strict=False):
             np.testing.assert_array_equal(a[k], b)
     assert robot.jacobian(q).shape == (4, 9, 3) and robot.jacobian(q[0]).shape == (9, 3)
 
@@ -202,7 +202,7 @@ def test_inverse_kinematics_round_trip(q):
 def test_inverse_kinematics_batch_and_unreachable_error(robot):
     q, _ = random_states(100, seed=6)
     np.testing.assert_allclose(robot.inverse_kinematics(robot.tool_tip(q)), q, atol=1e-10)
-    with pytest.raises(ValueError, match="unreachable.*workspace"):
+    with pytest.raises(ValueError, match=r"unreachable.*workspace"):
         robot.inverse_kinematics([0.5, 0.0, 0.2])
 
 
