@@ -223,6 +223,12 @@ def _failures(runs: list[dict]) -> list[str]:
     return lines
 
 
+SECTIONS = {"table2": _table2, "timing": _timing, "sweep": _sweep,
+            "paths": lambda exp: _figures("Figs. 9-10: followed paths", exp), "surfaces": _surfaces,
+            "mismatch": _mismatch, "sensitivity": _sensitivity, "claims": _claims}
+"""The report's sections, in order, by experiment."""
+
+
 def render(results: dict) -> str:
     """The Markdown report of ``results`` (the ``results.json`` object)."""
     exps = results["experiments"]
@@ -245,21 +251,8 @@ def render(results: dict) -> str:
                      f"reference {s['reference']}" + (f" shortened to {s['duration']:g} s" if s["duration"] else "")
                      + plant)
     lines.append("")
-    if "table2" in exps:
-        lines += _table2(exps["table2"])
-    if "timing" in exps:
-        lines += _timing(exps["timing"])
-    if "sweep" in exps:
-        lines += _sweep(exps["sweep"])
-    if "paths" in exps:
-        lines += _figures("Figs. 9-10: followed paths", exps["paths"])
-    if "surfaces" in exps:
-        lines += _surfaces(exps["surfaces"])
-    if "mismatch" in exps:
-        lines += _mismatch(exps["mismatch"])
-    if "sensitivity" in exps:
-        lines += _sensitivity(exps["sensitivity"])
-    if "claims" in exps:
-        lines += _claims(exps["claims"])
+    for name, section in SECTIONS.items():
+        if name in exps:
+            lines += section(exps[name])
     lines += _failures(results["runs"])
     return "\n".join(lines) + "\n"
