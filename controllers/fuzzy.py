@@ -13,10 +13,13 @@ Exact type reduction. For ``y_l`` the minimising firing vector in the box
 ``[f_lower, f_upper]`` is a switch-point vertex: with the consequents sorted ascending,
 the first ``k`` rules fire at their upper, the rest at their lower firing. Starting from
 all-lower firings and raising the rules to their upper firing one at a time in
-ascending order visits all ``R + 1`` switch points; ``y_l`` is the smallest of them.
+ascending order visits the ``R + 1`` switch points; raising rule ``k`` moves the ratio
+towards ``y_k``, down while ``y_k`` is below it. Once some ``y_k`` is not below it, no
+later one is (they are larger and the ratio only grows from there), so the first such
+switch point is the exact minimum and the walk stops there.
 ``y_r(f, y_upper) = -y_l(f, -y_upper)``, so one kernel serves both ends. Every
 denominator is a sum of non-negative terms, so it is 0 exactly when all its terms are;
-such switch points are skipped. The two ends are summed in different orders, so a
+such switch points are skipped. The two ends are walked in different orders, so a
 degenerate interval can come out inverted by an ulp; then both ends are set to its
 midpoint, which guarantees ``y_l <= y_r`` and leaves the midpoint unchanged.
 
@@ -32,17 +35,20 @@ rule with the largest membership. Non-finite inputs give NaN outputs.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 __all__ = [
+    "GaussianGrid",
+    "IntervalFuzzySystem",
+    "PackedSystems",
     "gaussian",
     "it2_gaussian",
     "karnik_mendel",
-    "GaussianGrid",
-    "IntervalFuzzySystem",
+    "pack_systems",
 ]
 
 
@@ -78,8 +84,11 @@ def it2_gaussian(
 
 
 # ----------------------------------------------------------------------------------
-# Compiled kernels. ``ante`` is the (3, p, K) stack (means, 1 / sigmas, deltas);
-# ``rule_sets`` (R, p) holds the set index of each input in each rule.
+# Compiled kernels. Per system: ``ante`` (3, p, K) stacks the means, 1 / sigmas and
+# deltas; ``rule_sets`` (R, p) holds the set index of each input in each rule;
+# ``orders``, ``ys`` (2, n_out, R) the switch order and sorted consequents of each output
+# for y_l (y_lower ascending) and y_r (-y_upper ascending); ``cons`` (2, R, n_out) the
+# lower and upper consequents; ``crisp`` whether every delta is 0 (f_lower == f_upper).
 
 
 @njit(cache=True)
@@ -114,29 +123,21 @@ def _scaled_firing(x, ante, rule_sets, f_lo, f_up):
 
 
 @njit(cache=True)
-def _km_left(f_lo, df, y_sorted, order):
-    """min over switch points of sum(f y) / sum(f); df = f_up - f_lo, y_sorted[k] = y[order[k]] ascending."""
-    n_rules = order.shape[0]
-    num = 0.0
-    den = 0.0
-    for k in range(n_rules):
-        i = order[k]
-        num += f_lo[i] * y_sorted[k]
-        den += f_lo[i]
-    best = np.inf
-    if den > 0.0:
-        best = num / den
-    for k in range(n_rules):
-        i = order[k]
-        num += df[i] * y_sorted[k]
+def _km_walk(num, den, df, ys, orders, end, j):
+    """min over the switch points of sum(f y) / sum(f) for output j, from the all-lower sums
+    ``num = sum(f_lo y)``, ``den = sum(f_lo)``; df = f_up - f_lo; ``ys[end, j]`` holds y
+    ascending, in the order ``orders[end, j]`` (indexed in place: no array views). NaN if
+    no switch point has a positive denominator."""
+    for k in range(orders.shape[2]):
+        y = ys[end, j, k]
+        if den > 0.0 and y * den >= num:  # y_k >= ratio: no later switch point is lower
+            return num / den
+        i = orders[end, j, k]
+        num += df[i] * y
         den += df[i]
-        if den > 0.0:
-            best = min(best, num / den)
-    if best == np.inf:  # no switch point with a positive denominator
-        if den == 0.0:  # every upper firing is 0: all rules count equally
-            return np.mean(y_sorted)
-        return np.nan
-    return best
+    if den > 0.0:
+        return num / den
+    return np.nan  # (kept apart from the walk: a fallback in here makes it twice as slow)
 
 
 @njit(cache=True)
@@ -148,14 +149,24 @@ def _uninvert(y_l, y_r):
 
 
 @njit(cache=True)
-def _km_rows(f_lo, df, order_l, yl_sorted, order_r, nyr_sorted):
-    """Type reduction of M independent rows (M, R), df = f_up - f_lo -> y_l, y_r (M,)."""
-    n_rows = f_lo.shape[0]
+def _km_rows(f_lo, df, y_lo, y_up, order_l, yl_sorted, order_r, nyr_sorted):
+    """Type reduction of M independent rows (M, R), df = f_up - f_lo -> y_l, y_r (M,); the
+    switch orders and sorted consequents have shape (M, 1, R)."""
+    n_rows, n_rules = f_lo.shape
     y_l = np.empty(n_rows)
     y_r = np.empty(n_rows)
     for m in range(n_rows):
-        y_l[m] = _km_left(f_lo[m], df[m], yl_sorted[m], order_l[m])
-        y_r[m] = -_km_left(f_lo[m], df[m], nyr_sorted[m], order_r[m])
+        num_l = num_r = den = top = 0.0
+        for i in range(n_rules):
+            num_l += f_lo[m, i] * y_lo[m, i]
+            num_r += f_lo[m, i] * y_up[m, i]
+            den += f_lo[m, i]
+            top = max(top, f_lo[m, i] + df[m, i])
+        if top == 0.0:  # every upper firing is 0: all rules count equally
+            y_l[m], y_r[m] = np.mean(y_lo[m]), np.mean(y_up[m])
+        else:
+            y_l[m] = _km_walk(num_l, den, df[m], yl_sorted, order_l, m, 0)
+            y_r[m] = -_km_walk(-num_r, den, df[m], nyr_sorted, order_r, m, 0)
     _uninvert(y_l, y_r)
     return y_l, y_r
 
@@ -173,46 +184,44 @@ def _firing_batch(X, ante, rule_sets):
 
 
 @njit(cache=True)
-def _evaluate_interval(X, ante, rule_sets, order_l, yl_sorted, order_r, nyr_sorted):
-    """IT2 path: exact KM per output. X (N, p) -> y_lower, y_upper (N, n_out)."""
-    n_samples = X.shape[0]
-    n_rules = rule_sets.shape[0]
-    n_out = order_l.shape[0]
-    y_lo = np.empty((n_samples, n_out))
-    y_up = np.empty((n_samples, n_out))
-    f_lo = np.empty(n_rules)
-    df = np.empty(n_rules)
-    for n in range(n_samples):
-        _scaled_firing(X[n], ante, rule_sets, f_lo, df)
-        for r in range(n_rules):
-            df[r] -= f_lo[r]  # f_up - f_lo
+def type_reduce(x, ante, rule_sets, orders, ys, cons, crisp, f_lo, f_up, y_lo, y_up):
+    """Type-reduced interval of every output of one system at one sample x (p,), into
+    y_lo, y_up (n_out,); f_lo, f_up (R,) are scratch. Layouts above."""
+    _scaled_firing(x, ante, rule_sets, f_lo, f_up)
+    n_rules, n_out = cons.shape[1], cons.shape[2]
+    den = 0.0  # the all-lower switch point of every output: sum(f_lo y) / sum(f_lo)
+    for j in range(n_out):
+        y_lo[j] = 0.0
+        y_up[j] = 0.0
+    for r in range(n_rules):
+        den += f_lo[r]
         for j in range(n_out):
-            y_lo[n, j] = _km_left(f_lo, df, yl_sorted[j], order_l[j])
-            y_up[n, j] = -_km_left(f_lo, df, nyr_sorted[j], order_r[j])
-        _uninvert(y_lo[n], y_up[n])
-    return y_lo, y_up
+            y_lo[j] += f_lo[r] * cons[0, r, j]
+            y_up[j] += f_lo[r] * cons[1, r, j]
+    if crisp:  # f_lower == f_upper: every switch point has that value, a weighted average
+        for j in range(n_out):
+            y_lo[j] /= den
+            y_up[j] /= den
+        return
+    for r in range(n_rules):
+        f_up[r] -= f_lo[r]  # f_up - f_lo
+    for j in range(n_out):
+        y_lo[j] = _km_walk(y_lo[j], den, f_up, ys, orders, 0, j)
+        y_up[j] = -_km_walk(-y_up[j], den, f_up, ys, orders, 1, j)
+    _uninvert(y_lo, y_up)
 
 
 @njit(cache=True)
-def _evaluate_crisp(X, ante, rule_sets, cons_lo, cons_up):
-    """Crisp-firing path (all deltas 0): weighted averages of cons_lo, cons_up (R, n_out)."""
+def _evaluate(X, ante, rule_sets, orders, ys, cons, crisp):
+    """Type-reduced intervals of the samples X (N, p) -> y_lower, y_upper (N, n_out)."""
     n_samples = X.shape[0]
-    n_rules, n_out = cons_lo.shape
-    y_lo = np.zeros((n_samples, n_out))
-    y_up = np.zeros((n_samples, n_out))
+    n_rules, n_out = cons.shape[1], cons.shape[2]
+    y_lo = np.empty((n_samples, n_out))
+    y_up = np.empty((n_samples, n_out))
     f_lo = np.empty(n_rules)
-    f = np.empty(n_rules)
+    f_up = np.empty(n_rules)
     for n in range(n_samples):
-        _scaled_firing(X[n], ante, rule_sets, f_lo, f)  # f_lo == f when all deltas are 0
-        den = 0.0
-        for r in range(n_rules):
-            den += f[r]
-            for j in range(n_out):
-                y_lo[n, j] += f[r] * cons_lo[r, j]
-                y_up[n, j] += f[r] * cons_up[r, j]
-        for j in range(n_out):
-            y_lo[n, j] /= den
-            y_up[n, j] /= den
+        type_reduce(X[n], ante, rule_sets, orders, ys, cons, crisp, f_lo, f_up, y_lo[n], y_up[n])
     return y_lo, y_up
 
 
@@ -260,7 +269,8 @@ def karnik_mendel(
     fl, fu = fl / scale, fu / scale
     order_l, yl_sorted = _switch_order(yl)
     order_r, nyr_sorted = _switch_order(-yu)
-    y_l, y_r = _km_rows(np.ascontiguousarray(fl), fu - fl, order_l, yl_sorted, order_r, nyr_sorted)
+    y_l, y_r = _km_rows(np.ascontiguousarray(fl), fu - fl, np.ascontiguousarray(yl), np.ascontiguousarray(yu),
+                        order_l[:, None], yl_sorted[:, None], order_r[:, None], nyr_sorted[:, None])
     return y_l.reshape(lead)[()], y_r.reshape(lead)[()]
 
 
@@ -382,11 +392,12 @@ class IntervalFuzzySystem:
         if np.any(self._spreads < 0.0):
             raise ValueError("spreads must be >= 0")
         self._is_type1 = grid.is_type1 and not np.any(self._spreads)
-        self._cons_lo = centres - self._spreads
-        self._cons_up = centres + self._spreads
+        cons = np.stack([centres - self._spreads, centres + self._spreads])  # (2, R, n_out)
         # (n_out, R) switch orders: ascending y_lower for y_l, ascending -y_upper for y_r.
-        self._order_l, self._yl_sorted = _switch_order(self._cons_lo.T)
-        self._order_r, self._nyr_sorted = _switch_order(-self._cons_up.T)
+        order_l, yl_sorted = _switch_order(cons[0].T)
+        order_r, nyr_sorted = _switch_order(-cons[1].T)
+        self._arrays = (grid._ante, grid._rule_sets, np.stack([order_l, order_r]), np.stack([yl_sorted, nyr_sorted]),
+                        cons, grid.is_type1)
 
     @property
     def grid(self) -> GaussianGrid:
@@ -413,16 +424,8 @@ class IntervalFuzzySystem:
 
     def evaluate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Type-reduced interval of every output: x (p,) or (N, p) -> (n_out,) or (N, n_out) each."""
-        g = self._grid
-        X, single = g._samples(x)
-        if g.is_type1:
-            # f_lower == f_upper: every KM switch point has the same value, so the type
-            # reduction is exactly the weighted average of each consequent endpoint.
-            y_lo, y_up = _evaluate_crisp(X, g._ante, g._rule_sets, self._cons_lo, self._cons_up)
-        else:
-            y_lo, y_up = _evaluate_interval(
-                X, g._ante, g._rule_sets, self._order_l, self._yl_sorted, self._order_r, self._nyr_sorted
-            )
+        X, single = self._grid._samples(x)
+        y_lo, y_up = _evaluate(X, *self._arrays)
         return (y_lo[0], y_up[0]) if single else (y_lo, y_up)
 
     def midpoint(self, x: np.ndarray) -> np.ndarray:
@@ -448,3 +451,28 @@ class IntervalFuzzySystem:
         if missing:
             raise ValueError(f"from_dict: missing keys {sorted(missing)}")
         return cls(GaussianGrid(d["means"], d["sigmas"], d["deltas"]), d["centres"], d["spreads"])
+
+
+class PackedSystems(NamedTuple):
+    """``S`` fuzzy systems on grids of one shape, in the layout of the compiled kernels
+    (the per-system layouts above with a leading axis ``S``; ``rule_sets`` is shared)."""
+
+    ante: np.ndarray  # (S, 3, p, K)
+    rule_sets: np.ndarray  # (R, p)
+    orders: np.ndarray  # (S, 2, n_out, R)
+    ys: np.ndarray  # (S, 2, n_out, R)
+    cons: np.ndarray  # (S, 2, R, n_out)
+    crisp: np.ndarray  # (S,) bool
+
+
+def pack_systems(systems: Sequence[IntervalFuzzySystem]) -> PackedSystems:
+    """The parameters of ``systems`` stacked for the compiled kernels; ValueError unless they
+    share the number of inputs, sets per input and outputs."""
+    if not systems:
+        raise ValueError("systems must hold at least one IntervalFuzzySystem")
+    shapes = {(s.grid.means.shape, s.n_outputs) for s in systems}
+    if len(shapes) != 1:
+        raise ValueError(f"systems must share (inputs, sets per input) and outputs, got {sorted(shapes)}")
+    ante, rule_sets, orders, ys, cons, crisp = zip(*(s._arrays for s in systems), strict=True)
+    return PackedSystems(np.stack(ante), rule_sets[0], np.stack(orders), np.stack(ys), np.stack(cons),
+                         np.array(crisp, dtype=np.bool_))

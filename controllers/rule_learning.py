@@ -1,10 +1,11 @@
-"""Learning the fuzzy approximators from recorded data (DESIGN.md section 3, "Training").
+"""Learning the fuzzy approximators from recorded data (docs/design.md, section 3, "Training").
 
 Antecedents (``antecedent_partition``): each input's observed range ``[min, max]`` is
-split into ``K`` equal sub-domains of length ``L``, one Gaussian centred on each. The
-width is ``sigma = L / (2 sqrt(2 ln 2))`` (full width at half maximum = ``L``), so
-neighbouring type-1 Gaussians cross at membership 0.5 on the sub-domain boundary and
-the outer ones are 0.5 at ``min`` and ``max``. The IT2 blur is
+split into ``K`` equal sub-domains of length ``L``, one Gaussian centred on each, of
+width ``sigma = sigma_fraction * L``. The default ``sigma_fraction`` is
+``1 / (2 sqrt(2 ln 2)) = 0.4247`` (:data:`SIGMA_PER_SUBDOMAIN`: full width at half
+maximum = ``L``), so neighbouring type-1 Gaussians cross at membership 0.5 on the
+sub-domain boundary and the outer ones are 0.5 at ``min`` and ``max``. The IT2 blur is
 ``delta = blur_fraction * L``.
 
 Consequents (``wang_mendel``, the look-up-table method): every sample votes for the
@@ -28,15 +29,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.fuzzy import GaussianGrid, IntervalFuzzySystem
+from psp3_gym.validation import integer, number
 
 __all__ = [
     "SIGMA_PER_SUBDOMAIN",
     "RuleReport",
     "UnreachedRulesWarning",
     "antecedent_partition",
-    "wang_mendel",
     "consequent_spreads",
     "fit_fuzzy_system",
+    "wang_mendel",
 ]
 
 SIGMA_PER_SUBDOMAIN = 1.0 / (2.0 * np.sqrt(2.0 * np.log(2.0)))
@@ -64,6 +66,11 @@ class RuleReport:
     unreached: np.ndarray
     filled_from: dict[int, tuple[int, ...]]
 
+    @property
+    def n_reached(self) -> int:
+        """Rules at least one sample voted for."""
+        return int(np.count_nonzero(self.counts))
+
     def summary(self) -> str:
         """One line: method, rules reached, min/max samples per reached rule."""
         reached = self.counts[self.counts > 0]
@@ -82,20 +89,12 @@ def _as_samples(name: str, a: np.ndarray) -> np.ndarray:
     return a
 
 
-def _check_nonneg(name: str, value: float, upper: float = np.inf) -> float:
-    """value as a float, checked to be finite and in [0, upper]."""
-    value = float(value)
-    if not (np.isfinite(value) and 0.0 <= value <= upper):
-        accepted = "[0, inf)" if upper == np.inf else f"[0, {upper:g}]"
-        raise ValueError(f"{name} must be finite and in {accepted}, got {value}")
-    return value
-
-
 def antecedent_partition(
     X: np.ndarray,
     *,
     n_sets: int = 2,
     blur_fraction: float = 0.1,
+    sigma_fraction: float = SIGMA_PER_SUBDOMAIN,
     min_width: float | None = None,
     range_tol: float = 1e-12,
 ) -> GaussianGrid:
@@ -103,16 +102,17 @@ def antecedent_partition(
 
     X (N, p) recorded inputs. ``n_sets`` >= 1 sub-domains per input; ``blur_fraction``
     in [0, 0.5] (delta = blur_fraction * L, 0 gives type-1 sets; 0.5 makes the
-    uncertain-mean interval span its whole sub-domain). An input whose range is below
+    uncertain-mean interval span its whole sub-domain); ``sigma_fraction`` > 0
+    (sigma = sigma_fraction * L). An input whose range is below
     ``range_tol`` (input units) raises ValueError unless ``min_width`` > range_tol is
     given: then every input narrower than ``min_width`` is widened symmetrically about
     its mid-range to ``min_width`` (with a warning naming it).
     """
     X = _as_samples("X", X)
-    if int(n_sets) != n_sets or n_sets < 1:
-        raise ValueError(f"n_sets must be an integer >= 1, got {n_sets}")
-    blur_fraction = _check_nonneg("blur_fraction", blur_fraction, 0.5)
-    range_tol = _check_nonneg("range_tol", range_tol)
+    n_sets = integer("n_sets", n_sets, 1)
+    blur_fraction = number("blur_fraction", blur_fraction, 0.0, 0.5)
+    sigma_fraction = number("sigma_fraction", sigma_fraction, 0.0, low_open=True)
+    range_tol = number("range_tol", range_tol, 0.0)
     lo, hi = X.min(axis=0), X.max(axis=0)
     if min_width is None:
         degenerate = np.flatnonzero(hi - lo < range_tol)
@@ -123,8 +123,7 @@ def antecedent_partition(
                 "pass min_width to widen it"
             )
     else:
-        if not range_tol < min_width < np.inf:
-            raise ValueError(f"min_width must be finite and > range_tol={range_tol:g}, got {min_width}")
+        min_width = number("min_width", min_width, range_tol, low_open=True)
         narrow = np.flatnonzero(hi - lo < min_width)
         if narrow.size:
             warnings.warn(
@@ -135,7 +134,7 @@ def antecedent_partition(
             lo[narrow], hi[narrow] = mid - 0.5 * min_width, mid + 0.5 * min_width
     length = (hi - lo) / n_sets  # (p,) sub-domain length
     means = lo[:, None] + (np.arange(n_sets) + 0.5) * length[:, None]
-    sigmas = np.repeat(SIGMA_PER_SUBDOMAIN * length[:, None], n_sets, axis=1)
+    sigmas = np.repeat(sigma_fraction * length[:, None], n_sets, axis=1)
     deltas = np.repeat(blur_fraction * length[:, None], n_sets, axis=1)
     return GaussianGrid(means, sigmas, deltas)
 
@@ -192,7 +191,7 @@ def wang_mendel(
         d2 = ((lattice[unreached, None, :] - lattice[None, reached, :]) ** 2).sum(axis=2)  # (U, reached)
         nearest = d2 == d2.min(axis=1, keepdims=True)
         centres[unreached] = (nearest @ centres[reached]) / nearest.sum(axis=1, keepdims=True)
-        filled_from = {int(u): tuple(int(r) for r in reached[row]) for u, row in zip(unreached, nearest)}
+        filled_from = {int(u): tuple(int(r) for r in reached[row]) for u, row in zip(unreached, nearest, strict=True)}
         warnings.warn(
             f"{unreached.size} of {n_rules} rules reached by no sample: {unreached.tolist()}; "
             "filled from the nearest reached rules",
@@ -214,8 +213,8 @@ def consequent_spreads(centres: np.ndarray, noise_level: float, spread_factor: f
 
     noise_level >= 0 is the training-noise level alpha; spread_factor >= 0.
     """
-    noise_level = _check_nonneg("noise_level", noise_level)
-    spread_factor = _check_nonneg("spread_factor", spread_factor)
+    noise_level = number("noise_level", noise_level, 0.0)
+    spread_factor = number("spread_factor", spread_factor, 0.0)
     return spread_factor * noise_level * np.abs(np.asarray(centres, dtype=float))
 
 
@@ -225,6 +224,7 @@ def fit_fuzzy_system(
     *,
     n_sets: int = 2,
     blur_fraction: float = 0.1,
+    sigma_fraction: float = SIGMA_PER_SUBDOMAIN,
     noise_level: float,
     spread_factor: float = 1.0,
     method: str = "max",
@@ -236,7 +236,8 @@ def fit_fuzzy_system(
     type-1 system. Parameters as in ``antecedent_partition``, ``wang_mendel`` and
     ``consequent_spreads``.
     """
-    grid = antecedent_partition(X, n_sets=n_sets, blur_fraction=blur_fraction, min_width=min_width)
+    grid = antecedent_partition(X, n_sets=n_sets, blur_fraction=blur_fraction, sigma_fraction=sigma_fraction,
+                                min_width=min_width)
     centres, report = wang_mendel(X, Y, grid, method=method)
     spreads = consequent_spreads(centres, noise_level, spread_factor)
     return IntervalFuzzySystem(grid, centres, spreads), report

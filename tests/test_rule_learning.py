@@ -7,6 +7,7 @@ import pytest
 
 from controllers.fuzzy import gaussian
 from controllers.rule_learning import (
+    SIGMA_PER_SUBDOMAIN,
     UnreachedRulesWarning,
     antecedent_partition,
     consequent_spreads,
@@ -53,6 +54,21 @@ def test_partition_centres_widths_and_half_crossing(n_sets):
     assert antecedent_partition(X, blur_fraction=0.0).is_type1
 
 
+def test_sigma_fraction_sets_the_width_per_sub_domain():
+    X = np.random.default_rng(0).uniform(BOX[:, 0], BOX[:, 1], size=(500, 3))
+    length = (X.max(axis=0) - X.min(axis=0)) / 2
+    assert SIGMA_PER_SUBDOMAIN == pytest.approx(0.42466, abs=1e-5)  # 1 / (2 sqrt(2 ln 2))
+    np.testing.assert_array_equal(antecedent_partition(X).sigmas,
+                                  antecedent_partition(X, sigma_fraction=SIGMA_PER_SUBDOMAIN).sigmas)
+    narrow = antecedent_partition(X, sigma_fraction=0.2)
+    np.testing.assert_allclose(narrow.sigmas, 0.2 * np.repeat(length[:, None], 2, axis=1), rtol=1e-15)
+    # on the sub-domain boundary (a distance L / 2 from both centres) the membership is
+    # exp(-(1 / 2) / (2 f^2)) = exp(-1 / (8 f^2)): 0.5 at the default, e^-3.125 at f = 0.2
+    boundary = 0.5 * (narrow.means[:, 0] + narrow.means[:, 1])
+    np.testing.assert_allclose(gaussian(boundary, narrow.means[:, 0], narrow.sigmas[:, 0]), np.exp(-3.125), rtol=1e-12)
+    np.testing.assert_array_equal(narrow.means, antecedent_partition(X).means)  # the centres do not move
+
+
 def test_partition_degenerate_range_names_the_input():
     X = np.random.default_rng(1).uniform(size=(50, 4))
     X[:, 2] = 0.3
@@ -70,9 +86,13 @@ def test_partition_degenerate_range_names_the_input():
     [
         ({"n_sets": 0}, "n_sets"),
         ({"n_sets": 1.5}, "n_sets"),
-        ({"blur_fraction": -0.1}, r"blur_fraction must be finite and in \[0, 0.5\]"),
+        ({"n_sets": True}, "n_sets must be an integer >= 1"),
+        ({"blur_fraction": -0.1}, r"blur_fraction must be a finite number in \[0, 0.5\], got -0.1"),
         ({"blur_fraction": 0.6}, "blur_fraction"),
-        ({"min_width": 0.0}, "min_width"),
+        ({"blur_fraction": True}, "blur_fraction must be a real number"),
+        ({"sigma_fraction": 0.0}, "sigma_fraction must be a finite number > 0, got 0.0"),
+        ({"sigma_fraction": np.inf}, "sigma_fraction must be a finite number > 0"),
+        ({"min_width": 0.0}, "min_width must be a finite number > 1e-12"),
     ],
 )
 def test_partition_rejects_bad_parameters(kwargs, match):
