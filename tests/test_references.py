@@ -12,7 +12,7 @@ def test_default_ellipse_is_the_design_path(robot):
     ref = ellipse(robot)
     home = robot.tool_tip(np.full(3, 0.30))
     t = np.array([0.0, 1.0, 2.0, 3.0])
-    p, pd, pdd = ref.tip(t)
+    p, _, _ = ref.tip(t)
     w = 2 * np.pi / 4
     expected = home + np.stack([0.012 * np.cos(w * t), 0.012 * np.sin(w * t), 0.030 * np.sin(w * t)], axis=1)
     np.testing.assert_allclose(p, expected, atol=1e-15)
@@ -24,7 +24,7 @@ def test_tip_derivatives_are_exact(robot, make):
     ref = make(robot)
     t = np.linspace(0, ref.duration, 17)
     h = 1e-5
-    p, pd, pdd = ref.tip(t)
+    _, pd, pdd = ref.tip(t)
     np.testing.assert_allclose(pd, (ref.tip(t + h)[0] - ref.tip(t - h)[0]) / (2 * h), atol=1e-9)
     np.testing.assert_allclose(pdd, (ref.tip(t + h)[1] - ref.tip(t - h)[1]) / (2 * h), atol=1e-8)
 
@@ -83,12 +83,12 @@ def test_unreachable_paths_raise_value_errors_that_say_why(robot):
         random_smooth(robot, seed=1, amplitude=0.03).joint_trajectory(robot, 1e-3)
     assert type(err.value) is ValueError
     for amplitude in (0.0, -0.01, True):
-        with pytest.raises(ValueError, match="amplitude must be a .* > 0"):
+        with pytest.raises(ValueError, match=r"amplitude must be a .* > 0"):
             random_smooth(robot, amplitude=amplitude)
 
 
 def test_reference_errors(robot):
-    with pytest.raises(ValueError, match="reference must be .*'ellipse'"):
+    with pytest.raises(ValueError, match=r"reference must be .*'ellipse'"):
         make_reference("circle", robot)
     with pytest.raises(ValueError, match="dt must divide the reference duration"):
         dataclasses.replace(ellipse(robot), duration=0.0105).joint_trajectory(robot, 1e-3)
