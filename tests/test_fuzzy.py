@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers.fuzzy import GaussianGrid, IntervalFuzzySystem, gaussian, it2_gaussian, karnik_mendel
+from controllers.fuzzy import GaussianGrid, IntervalFuzzySystem, gaussian, it2_gaussian, karnik_mendel, pack_systems
 
 
 def exhaustive_type_reduction(fl, fu, yl, yu):
@@ -290,3 +290,17 @@ def test_parameters_are_validated_and_frozen():
         system.evaluate(np.zeros(3))
     with pytest.raises(ValueError):  # precomputed switch orders cannot go stale
         system.centres[0, 0] = 1.0
+
+
+def test_pack_systems_stacks_systems_of_one_grid_shape():
+    a, b = make_system(seed=0), make_system(seed=1, delta=0.0)
+    packed = pack_systems([a, b])
+    assert packed.ante.shape == (2, 3, 4, 2) and packed.cons.shape == (2, 2, 16, 21)
+    np.testing.assert_array_equal(packed.crisp, [False, True])
+    np.testing.assert_array_equal(packed.cons[1, 1], b.centres + b.spreads)
+    np.testing.assert_array_equal(packed.ante[0, 0], a.grid.means)
+    np.testing.assert_array_equal(packed.ante[0, 1], 1.0 / a.grid.sigmas)
+    with pytest.raises(ValueError, match=r"systems must share \(inputs, sets per input\) and outputs"):
+        pack_systems([a, make_system(n_sets=3)])
+    with pytest.raises(ValueError, match="at least one"):
+        pack_systems([])
