@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
+from psp3_gym._kernels import JIT
 from psp3_gym.simulation import OBS_SIZE
+
+MODEL_SHAPES = {"M": (3, 3), "C": (3, 3), "G": (3,)}
+"""Trailing shapes of the model a model-based controller acts on (``info["model"]``)."""
 
 
 def split_observation(observation: np.ndarray):
@@ -17,6 +22,72 @@ def split_observation(observation: np.ndarray):
     if obs.shape[-1] != OBS_SIZE or obs.ndim not in (1, 2):
         raise ValueError(f"observation must have shape ({OBS_SIZE},) or (N, {OBS_SIZE}), got {obs.shape}")
     return obs[..., 0:3], obs[..., 3:6], obs[..., 6:9], obs[..., 9:12], obs[..., 12:15]
+
+
+@njit(**JIT)
+def _all_finite(a):
+    for value in a.flat:
+        if not np.isfinite(value):
+            return False
+    return True
+
+
+@njit(**JIT)
+def _all_finite3(a, b, c):
+    return _all_finite(a) and _all_finite(b) and _all_finite(c)
+
+
+def _real_array(name: str, value) -> np.ndarray:
+    """``value`` as a float64 array; ValueError unless it holds real numbers."""
+    array = np.asarray(value)
+    if array.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must hold real numbers, got dtype {array.dtype}")
+    return array.astype(np.float64, copy=False)
+
+
+def check_observation(observation) -> np.ndarray:
+    """``observation`` as a float64 array of shape (15,) or (N, 15), checked to be finite.
+
+    Raises:
+        ValueError: naming the accepted shapes, or the first non-finite entry.
+    """
+    obs = observation
+    if not (type(obs) is np.ndarray and obs.dtype == np.float64):
+        obs = _real_array("observation", obs)
+    if obs.ndim not in (1, 2) or obs.shape[-1] != OBS_SIZE:
+        raise ValueError(f"observation must have shape ({OBS_SIZE},) or (N, {OBS_SIZE}), got {obs.shape}")
+    if not _all_finite(obs):
+        where = np.argwhere(~np.isfinite(obs))[0]
+        raise ValueError(f"observation must be finite, got {obs[tuple(where)]} at index {tuple(where.tolist())}")
+    return obs
+
+
+def check_model(model, batch: tuple[int, ...] = ()) -> dict[str, np.ndarray]:
+    """``model`` as ``{"M", "C", "G"}`` float64 arrays of shapes ``batch + (3, 3)``,
+    ``batch + (3, 3)`` and ``batch + (3,)`` (``batch = (N,)`` for an (N, 15) observation),
+    checked to be finite.
+
+    Raises:
+        ValueError: naming the missing or wrong entry and the expected shape.
+    """
+    if not isinstance(model, (dict, Mapping)):
+        raise ValueError(f"model must be a dict with 'M', 'C' and 'G' (info['model']), got {type(model).__name__}")
+    arrays = []
+    for key, shape in MODEL_SHAPES.items():
+        if key not in model:
+            raise ValueError(f"model is missing {key!r}: it must hold 'M', 'C' and 'G' (info['model']) of shapes "
+                             f"{(*batch, 3, 3)}, {(*batch, 3, 3)} and {(*batch, 3)}")
+        value = model[key]
+        if not (type(value) is np.ndarray and value.dtype == np.float64):
+            value = _real_array(f"model[{key!r}]", value)
+        if value.shape != (*batch, *shape):
+            raise ValueError(f"model[{key!r}] must have shape {(*batch, *shape)} for an observation of shape "
+                             f"{(*batch, OBS_SIZE)}, got {value.shape}")
+        arrays.append(value)
+    if not _all_finite3(*arrays):
+        key = next(k for k, a in zip(MODEL_SHAPES, arrays, strict=True) if not np.isfinite(a).all())
+        raise ValueError(f"model[{key!r}] must be finite")
+    return {"M": arrays[0], "C": arrays[1], "G": arrays[2]}
 
 
 class Controller(ABC):
@@ -46,7 +117,7 @@ class Controller(ABC):
     #: the values of the ``method`` constructor argument, if it has one
     methods: tuple[str, ...] = ()
 
-    def reset(self) -> None:
+    def reset(self) -> None:  # noqa: B027 (a hook: most controllers keep no per-episode state)
         """Forget any per-episode state (none by default)."""
 
     def fit(self, reference="ellipse", training_noise: float = 0.0, seed: int = 0):
@@ -60,12 +131,12 @@ class Controller(ABC):
         raise NotImplementedError(f"controller {self.name!r} has nothing to save (it learns nothing)")
 
     @classmethod
-    def load(cls, path: str | Path) -> "Controller":
+    def load(cls, path: str | Path) -> Controller:
         """Read a controller written by :meth:`save`."""
         raise NotImplementedError(f"{cls.__name__} cannot be loaded from a file")
 
     @classmethod
-    def stack(cls, controllers: Sequence["Controller"]) -> "Controller":
+    def stack(cls, controllers: Sequence[Controller]) -> Controller:
         """One controller whose ``predict`` on an (N, 15) batch acts, on row ``i``, as
         ``controllers[i]`` would (the episodes of several seeds run as one batch).
 
@@ -80,14 +151,24 @@ class Controller(ABC):
 
     @abstractmethod
     def _act(self, observation: np.ndarray, model: dict | None) -> np.ndarray:
-        """Actuator forces (N) for a (15,) or (N, 15) observation."""
+        """Actuator forces (N) for a checked float64 (15,) or (N, 15) observation and, for a
+        model-based controller, its checked model."""
 
     def predict(self, observation: np.ndarray, state=None, episode_start=None, deterministic: bool = True,
                 *, model: dict | None = None) -> tuple[np.ndarray, None]:
         """Actuator forces (N) for ``observation``; ``state`` is unused (no recurrence) and
-        returned as ``None``, as Stable-Baselines3 does for feed-forward policies."""
-        if self.uses_model and model is None:
-            raise ValueError(f"controller {self.name!r} needs model=info['model'] (the env's noisy M, C, G)")
+        returned as ``None``, as Stable-Baselines3 does for feed-forward policies.
+
+        Raises:
+            ValueError: for an observation that is not a finite (15,) or (N, 15) array
+                (:func:`check_observation`) and, for a model-based controller, a ``model``
+                that is missing or of the wrong shapes (:func:`check_model`).
+        """
+        observation = check_observation(observation)
+        if self.uses_model:
+            if model is None:
+                raise ValueError(f"controller {self.name!r} needs model=info['model'] (the env's noisy M, C, G)")
+            model = check_model(model, observation.shape[:-1])
         return self._act(observation, model), None
 
     def config(self) -> dict:

@@ -1,68 +1,98 @@
-"""The classical controllers of the paper's Table 1: PD and computed-torque control (CTC)."""
+"""The classical controllers of the paper's Table 1: PD and computed-torque control (CTC),
+and PD with gravity compensation (docs/design.md, section 3)."""
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from controllers.base import Controller, split_observation
-
-
-def _check_gain(name: str, value: float) -> float:
-    value = float(value)
-    if not (np.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a finite gain >= 0, got {value!r}")
-    return value
+from controllers.base import Controller
+from psp3_gym._kernels import JIT
+from psp3_gym.validation import number
 
 
 class PDController(Controller):
     """Joint-space PD: ``tau = Kp e + Kd de``, ``e = q_ref - q``; no model, no gravity term.
 
     Args:
-        kp: proportional gain, N/m (paper: 1000).
-        kd: derivative gain, N s/m (paper: 100).
+        kp: proportional gain, N/m (paper: 1000), >= 0.
+        kd: derivative gain, N s/m (paper: 100), >= 0.
     """
 
     name = "pd"
 
     def __init__(self, kp: float = 1000.0, kd: float = 100.0):
-        self.kp, self.kd = _check_gain("kp", kp), _check_gain("kd", kd)
+        self.kp, self.kd = number("kp", kp, 0.0), number("kd", kd, 0.0)
 
     def _act(self, observation, model):
-        q, dq, q_ref, dq_ref, _ = split_observation(observation)
-        return self.kp * (q_ref - q) + self.kd * (dq_ref - dq)
+        obs = observation
+        return self.kp * (obs[..., 6:9] - obs[..., 0:3]) + self.kd * (obs[..., 9:12] - obs[..., 3:6])
 
     def config(self) -> dict:
         return {"name": self.name, "kp": self.kp, "kd": self.kd}
 
 
-def servo_acceleration(observation, kp: float, kd: float):
-    """The CTC servo law (Eq. 15) ``tau' = ddq_ref + Kd de + Kp e`` (m/s^2), and ``dq``."""
-    q, dq, q_ref, dq_ref, ddq_ref = split_observation(observation)
-    return ddq_ref + kd * (dq_ref - dq) + kp * (q_ref - q), dq
+class PDGravityController(PDController):
+    """PD with gravity compensation from the env's (noisy) model and damping on the measured
+    velocity: ``tau = G + Kp (q_ref - q) - Kd dq``.
+
+    Args:
+        kp: proportional gain, N/m (default 1000, the paper's PD gain), >= 0.
+        kd: damping gain, N s/m (default 100), >= 0.
+    """
+
+    name = "pd-g"
+    uses_model = True
+
+    def _act(self, observation, model):
+        obs = observation
+        return model["G"] + self.kp * (obs[..., 6:9] - obs[..., 0:3]) - self.kd * obs[..., 3:6]
 
 
-def _matvec(A, x):
-    """``A @ x`` for (3, 3) @ (3,) or batched (N, 3, 3) @ (N, 3)."""
-    return (A @ x[..., None])[..., 0]
+@njit(**JIT)
+def _ctc_row(o, M, C, G, kp, kd, tau):
+    """Eq. 13-15 for one observation o (15,): tau (3,) = M tau' + C dq + G."""
+    s0 = o[12] + kd * (o[9] - o[3]) + kp * (o[6] - o[0])
+    s1 = o[13] + kd * (o[10] - o[4]) + kp * (o[7] - o[1])
+    s2 = o[14] + kd * (o[11] - o[5]) + kp * (o[8] - o[2])
+    for i in range(3):
+        tau[i] = ((M[i, 0] * s0 + M[i, 1] * s1 + M[i, 2] * s2)
+                  + (C[i, 0] * o[3] + C[i, 1] * o[4] + C[i, 2] * o[5]) + G[i])
+
+
+@njit(**JIT)
+def _ctc_one(o, M, C, G, kp, kd):
+    tau = np.empty(3)
+    _ctc_row(o, M, C, G, kp, kd, tau)
+    return tau
+
+
+@njit(**JIT)
+def _ctc_batch(obs, M, C, G, kp, kd):
+    tau = np.empty((obs.shape[0], 3))
+    for n in range(obs.shape[0]):
+        _ctc_row(obs[n], M[n], C[n], G[n], kp, kd, tau[n])
+    return tau
 
 
 class CTCController(Controller):
-    """Computed-torque control (Eq. 13-15): ``tau = M tau' + C dq + G`` with the env's noisy model.
+    """Computed-torque control (Eq. 13-15): ``tau = M tau' + C dq + G`` with the env's noisy
+    model, servo law ``tau' = ddq_ref + Kd (dq_ref - dq) + Kp (q_ref - q)``.
 
     Args:
-        kp: servo proportional gain, 1/s^2 (paper: 100).
-        kd: servo derivative gain, 1/s (paper: 10).
+        kp: servo proportional gain, 1/s^2 (paper: 100), >= 0.
+        kd: servo derivative gain, 1/s (paper: 10), >= 0.
     """
 
     name = "ctc"
     uses_model = True
 
     def __init__(self, kp: float = 100.0, kd: float = 10.0):
-        self.kp, self.kd = _check_gain("kp", kp), _check_gain("kd", kd)
+        self.kp, self.kd = number("kp", kp, 0.0), number("kd", kd, 0.0)
 
     def _act(self, observation, model):
-        servo, dq = servo_acceleration(observation, self.kp, self.kd)
-        return _matvec(model["M"], servo) + _matvec(model["C"], dq) + model["G"]
+        law = _ctc_one if observation.ndim == 1 else _ctc_batch
+        return law(observation, model["M"], model["C"], model["G"], self.kp, self.kd)
 
     def config(self) -> dict:
         return {"name": self.name, "kp": self.kp, "kd": self.kd}

@@ -1,27 +1,48 @@
 """Fuzzy computed-torque controllers: type-1 (``t1-fctc``) and interval type-2 (``it2-fctc``).
 
 Fuzzy approximators of the 21 elements of ``M`` (9), ``C`` (9) and ``G`` (3) replace the
-model (paper Sec. 3, DESIGN section 3). Their outputs stay intervals; the torque interval
-follows from interval arithmetic (Corollary 1) and only its midpoint is applied.
+model (paper Sec. 3, docs/design.md, section 3). Their outputs stay intervals; the torque
+interval follows from interval arithmetic (Corollary 1) and only its midpoint is applied.
+One compiled call (:mod:`controllers._fuzzy_kernel`) goes from the observation to the
+torque and its interval.
+
+Run-time noise (``runtime_noise = alpha > 0``): at every step each approximator output
+``[lo, up]`` is multiplied by ``1 + alpha r``, ``r ~ U[-1, 1]`` (Eq. 17), one draw per
+element for both ends of its interval. The draws come from
+``numpy.random.default_rng(numpy.random.SeedSequence(seed, spawn_key=(0,)))``, the first
+child of ``SeedSequence(seed)``: independent of ``default_rng(seed)``, which draws the
+training noise (and, in the env, the model noise) of the same seed. ``seed`` is
+``runtime_seed``, or the training seed (``fit(seed=...)``) when that is None, so a
+harness that fits one controller per seed gets one run-time stream per seed without
+further arguments. :meth:`FuzzyCTC.reset` restarts the stream.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import json
 import os
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from controllers import _fuzzy_kernel
 from controllers.base import Controller
-from controllers.classic import CTCController, _check_gain, _matvec, servo_acceleration
-from controllers.fuzzy import IntervalFuzzySystem
-from controllers.rule_learning import RuleReport, fit_fuzzy_system
+from controllers.classic import CTCController
+from controllers.fuzzy import IntervalFuzzySystem, pack_systems
+from controllers.rule_learning import SIGMA_PER_SUBDOMAIN, RuleReport, fit_fuzzy_system
+from psp3_gym._rng import Generators
 from psp3_gym.noise import perturb_model
-from psp3_gym.references import make_reference
+from psp3_gym.references import HarmonicReference, make_reference
+from psp3_gym.simulation import OBS_SIZE
+from psp3_gym.validation import integer, number
 
 FILE_FORMAT = "psp3-fuzzy-ctc-1"
+NOT_NOMINAL = ("noise_level", "plant_params", "payload", "model_error")
+"""Env arguments a training run may not set: it runs noise-free on the nominal model."""
 
 
 def fuzzy_inputs(observation: np.ndarray) -> np.ndarray:
@@ -30,118 +51,139 @@ def fuzzy_inputs(observation: np.ndarray) -> np.ndarray:
     return obs[..., [0, 0, 3, 3]] - obs[..., [1, 2, 4, 5]]
 
 
-def record_training_data(reference="ellipse", training_noise: float = 0.0, seed: int = 0,
-                         kp: float = 100.0, kd: float = 10.0, env_kwargs: dict | None = None):
-    """Run the CTC on ``reference`` in a noise-free loop and record the approximators' data.
+def runtime_generator(seed: int) -> np.random.Generator:
+    """The run-time noise generator of ``seed`` (module docstring)."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0,)))
 
-    Returns ``X`` (T, 4) inputs and ``Y`` (T, 21) targets: the env's model at each
-    observed state (``M`` row-major, ``C`` row-major, ``G``) with Eq. 17 noise of level
-    ``training_noise`` drawn from ``numpy.random.default_rng(seed)``.
-    """
+
+class _ByValue:
+    """A reference that hashes and compares by its values (its fields hold arrays)."""
+
+    def __init__(self, reference: HarmonicReference):
+        self.reference = reference
+        self._key = tuple((f.name, np.shape(v), np.asarray(v).tobytes()) for f in dataclasses.fields(reference)
+                          for v in [getattr(reference, f.name)])
+
+    def __hash__(self) -> int:
+        return hash(self._key)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, _ByValue) and self._key == other._key
+
+
+@functools.lru_cache(maxsize=32)
+def _nominal_run(reference: _ByValue, kp: float, kd: float, env_items: tuple, seed: int):
+    """Inputs (T, 4) and nominal model rows (T, 21) seen by the CTC on ``reference`` in a
+    noise-free loop (read-only, shared by every caller)."""
     from psp3_gym.env import PSP3Env
 
-    env = PSP3Env(noise_level=0.0, reference=reference, **(env_kwargs or {}))
+    env = PSP3Env(noise_level=0.0, reference=reference.reference, **dict(env_items))
     ctc = CTCController(kp, kd)
     obs, info = env.reset(seed=seed)
-    observations, Ms, Cs, Gs = [], [], [], []
+    observations, models = [], []
     done = False
     while not done:
         model = info["model"]
         observations.append(obs)
-        Ms.append(model["M"]), Cs.append(model["C"]), Gs.append(model["G"])
+        models.append(np.concatenate([model["M"].ravel(), model["C"].ravel(), model["G"]]))
         action, _ = ctc.predict(obs, model=model)
         obs, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
-    M, C, G = perturb_model(np.array(Ms), np.array(Cs), np.array(Gs), training_noise, np.random.default_rng(seed))
-    Y = np.concatenate([M.reshape(-1, 9), C.reshape(-1, 9), G], axis=1)
-    return fuzzy_inputs(np.array(observations)), Y
+    X, rows = fuzzy_inputs(np.array(observations)), np.array(models)
+    X.setflags(write=False)
+    rows.setflags(write=False)
+    return X, rows
 
 
-class FuzzyCTC(Controller):
-    """CTC whose ``M, C, G`` come from fuzzy approximators learned from noisy model data.
+def _references(reference) -> list[HarmonicReference]:
+    """One reference or a non-empty sequence of them, as HarmonicReferences."""
+    if isinstance(reference, (str, HarmonicReference)):
+        return [make_reference(reference)]
+    references = [make_reference(r) for r in reference]
+    if not references:
+        raise ValueError("reference must be a reference or a non-empty sequence of references, got an empty one")
+    return references
 
-    Args:
-        type2: interval type-2 (``it2-fctc``) if True, type-1 (``t1-fctc``) if False; the
-            type-1 controller is the same system with zero blur and zero consequent spread.
-        kp, kd: servo gains, 1/s^2 and 1/s (paper: 100, 10).
-        n_sets: Gaussian sets per input (paper: 2, so 16 rules).
-        blur_fraction: IT2 mean blur as a fraction of the sub-domain length (paper: 0.1).
-        spread_factor: IT2 consequent half-width per unit of training noise and of ``|c|``.
-        method: rule learning, ``"max"`` (the paper's look-up table: each rule keeps its
-            highest-degree sample) or ``"mean"`` (degree-weighted mean per rule).
-        uncertainty_threshold: flag steps whose torque-interval width exceeds this, N.
 
-    After each step ``torque_interval`` holds the (lower, upper) torque (N) and
-    ``uncertainty_exceeded`` whether any width exceeded the threshold.
+def record_training_data(reference="ellipse", training_noise: float = 0.0, seed: int = 0,
+                         kp: float = 100.0, kd: float = 10.0, env_kwargs: dict | None = None):
+    """Run the CTC on ``reference`` in a noise-free loop on the nominal model and record the
+    approximators' data.
+
+    ``reference`` is one reference (name or :class:`HarmonicReference`) or a sequence of
+    them: one run each, the data concatenated in order. Returns ``X`` (T, 4) inputs and
+    ``Y`` (T, 21) targets: the nominal model at each observed state (``M`` row-major,
+    ``C`` row-major, ``G``) with Eq. 17 noise of level ``training_noise`` in [0, 1] drawn
+    from ``numpy.random.default_rng(seed)``.
+
+    The run itself does not depend on ``seed`` or ``training_noise`` (unless
+    ``env_kwargs`` sets an ``initial_error``, drawn from the seed), so it is memoised in
+    the process: fitting many controllers on one reference costs one episode.
+    ``env_kwargs`` may not set :data:`NOT_NOMINAL` (ValueError).
     """
+    training_noise = number("training_noise", training_noise, 0.0, 1.0)
+    seed = integer("seed", seed)
+    kp, kd = number("kp", kp, 0.0), number("kd", kd, 0.0)
+    env_kwargs = dict(env_kwargs or {})
+    forbidden = sorted(set(env_kwargs) & set(NOT_NOMINAL))
+    if forbidden:
+        raise ValueError(f"env_kwargs may not set {forbidden}: the training run is noise-free on the nominal model")
+    run_seed = seed if env_kwargs.get("initial_error") else 0
+    runs = [_nominal_run(_ByValue(r), kp, kd, tuple(sorted(env_kwargs.items())), run_seed)
+            for r in _references(reference)]
+    X = np.concatenate([x for x, _ in runs])
+    rows = np.concatenate([m for _, m in runs])
+    M, C, G = perturb_model(rows[:, 0:9].reshape(-1, 3, 3), rows[:, 9:18].reshape(-1, 3, 3), rows[:, 18:21],
+                            training_noise, np.random.default_rng(seed))
+    return X, np.concatenate([M.reshape(-1, 9), C.reshape(-1, 9), G], axis=1)
+
+
+class _FuzzyStep(Controller):
+    """The compiled step shared by :class:`FuzzyCTC` and :class:`FuzzyCTCStack`: systems
+    packed for :mod:`controllers._fuzzy_kernel`, one run-time generator per system, and the
+    last torque interval."""
 
     uses_model = False
-    requires_fit = True
-    methods = ("max", "mean")
+    torque_interval: tuple[np.ndarray, np.ndarray] | None = None
+    uncertainty_exceeded = False
+    uncertainty_threshold: float | None = None
+    _packed = None
 
-    def __init__(self, type2: bool = True, kp: float = 100.0, kd: float = 10.0, n_sets: int = 2,
-                 blur_fraction: float = 0.1, spread_factor: float = 1.0, method: str = "max",
-                 uncertainty_threshold: float | None = None):
-        if method not in self.methods:
-            raise ValueError(f"method must be one of {', '.join(map(repr, self.methods))}, got {method!r}")
-        if not isinstance(n_sets, (int, np.integer)) or n_sets < 1:
-            raise ValueError(f"n_sets must be an integer >= 1, got {n_sets!r}")
-        self.type2 = bool(type2)
-        self.kp, self.kd = _check_gain("kp", kp), _check_gain("kd", kd)
-        self.n_sets, self.method = int(n_sets), method
-        self.blur_fraction = _check_gain("blur_fraction", blur_fraction) if self.type2 else 0.0
-        self.spread_factor = _check_gain("spread_factor", spread_factor) if self.type2 else 0.0
-        self.uncertainty_threshold = None if uncertainty_threshold is None else \
-            _check_gain("uncertainty_threshold", uncertainty_threshold)
-        self.system: IntervalFuzzySystem | None = None
-        self.training: dict = {}
-        self.torque_interval: tuple[np.ndarray, np.ndarray] | None = None
-        self.uncertainty_exceeded = False
+    def _compile(self, systems: Sequence[IntervalFuzzySystem], kp: float, kd: float, runtime_noise: float,
+                 seeds: Sequence[int]) -> None:
+        self._packed = pack_systems(systems)
+        self._settings = np.array([kp, kd, runtime_noise])
+        self._seeds = tuple(seeds)
+        self.reset()
 
-    @property
-    def name(self) -> str:  # type: ignore[override]
-        return "it2-fctc" if self.type2 else "t1-fctc"
+    def reset(self) -> None:
+        """Restart the run-time noise of every system from its seed."""
+        if self._packed is not None:
+            self._bind([runtime_generator(s) for s in self._seeds])
 
-    def fit(self, reference="ellipse", training_noise: float = 0.0, seed: int = 0,
-            env_kwargs: dict | None = None) -> RuleReport:
-        """Learn the approximators from a noise-free CTC run on ``reference`` whose recorded
-        matrices carry Eq. 17 noise of level ``training_noise`` (seeded by ``seed``)."""
-        X, Y = record_training_data(reference, training_noise, seed, self.kp, self.kd, env_kwargs)
-        ref = make_reference(reference)
-        return self.fit_data(X, Y, training_noise, settings={
-            "reference": ref.name, "reference_duration": ref.duration, "seed": int(seed),
-            "env_kwargs": env_kwargs or {}})
+    def _bind(self, generators: Sequence[np.random.Generator]) -> None:
+        self._generators = Generators(generators)
+        self._kernel_args = (*self._packed, self._settings, self._generators.addresses)
 
-    def fit_data(self, X: np.ndarray, Y: np.ndarray, training_noise: float, settings: dict | None = None) -> RuleReport:
-        """Learn the approximators from recorded inputs ``X`` (T, 4) and targets ``Y`` (T, 21)."""
-        self.system, report = fit_fuzzy_system(
-            X, Y, n_sets=self.n_sets, blur_fraction=self.blur_fraction, noise_level=float(training_noise),
-            spread_factor=self.spread_factor, method=self.method)
-        self.training = {"training_noise": float(training_noise), **(settings or {})}
-        return report
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_kernel_args", None)  # generator addresses: valid in this process, for these objects only
+        return state
 
-    def model_intervals(self, observation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Lower and upper approximations of the 21 model elements at ``observation``."""
-        if self.system is None:
-            raise RuntimeError(f"{self.name} is not fitted: call fit() or FuzzyCTC.load() first")
-        return self.system.evaluate(fuzzy_inputs(observation))
+    def __setstate__(self, state: dict) -> None:
+        """A copy (pickle, deepcopy) draws from its own copies of the generators, where they were."""
+        self.__dict__.update(state)
+        if self._packed is not None:
+            self._bind(self._generators.generators)
 
-    def _act(self, observation, model):
-        lower, upper = self.model_intervals(observation)
-        servo, dq = servo_acceleration(observation, self.kp, self.kd)
-        lead = lower.shape[:-1]
-        mid = 0.5 * (lower + upper)
-        torque = (_matvec(mid[..., 0:9].reshape(lead + (3, 3)), servo)
-                  + _matvec(mid[..., 9:18].reshape(lead + (3, 3)), dq) + mid[..., 18:21])
-        if self.system.is_type1:
-            spread = np.zeros_like(torque)
-        else:  # Corollary 1: spread = sum |a_i| s_i
-            rad = 0.5 * (upper - lower)
-            spread = (_matvec(rad[..., 0:9].reshape(lead + (3, 3)), np.abs(servo))
-                      + _matvec(rad[..., 9:18].reshape(lead + (3, 3)), np.abs(dq)) + rad[..., 18:21])
-        self.torque_interval = (torque - spread, torque + spread)
+    def _step(self, observation: np.ndarray, per_row: bool) -> np.ndarray:
+        if observation.ndim == 1:
+            torque, lower, upper = _fuzzy_kernel.act_one(observation, *self._kernel_args)
+        else:
+            torque, lower, upper = _fuzzy_kernel.act(observation, per_row, *self._kernel_args)
+        self.torque_interval = (lower, upper)
         self.uncertainty_exceeded = self.uncertainty_threshold is not None and \
-            bool(np.any(2 * spread > self.uncertainty_threshold))
+            bool(np.any(upper - lower > self.uncertainty_threshold))
         return torque
 
     @property
@@ -149,26 +191,149 @@ class FuzzyCTC(Controller):
         """Width of the last torque interval, N: a live measure of model uncertainty."""
         return None if self.torque_interval is None else self.torque_interval[1] - self.torque_interval[0]
 
+
+class FuzzyCTC(_FuzzyStep):
+    """CTC whose ``M, C, G`` come from fuzzy approximators learned from noisy model data.
+
+    Args:
+        type2: interval type-2 (``it2-fctc``) if True, type-1 (``t1-fctc``) if False; the
+            type-1 controller is the same system with zero blur and zero consequent spread
+            (``blur_fraction`` and ``spread_factor`` are then ignored).
+        kp, kd: servo gains, 1/s^2 and 1/s (paper: 100, 10), >= 0.
+        n_sets: Gaussian sets per input (paper: 2, so 16 rules), >= 1.
+        blur_fraction: IT2 mean blur as a fraction of the sub-domain length (paper: 0.1), in [0, 0.5].
+        spread_factor: IT2 consequent half-width per unit of training noise and of ``|c|``, >= 0.
+        method: rule learning, ``"max"`` (the paper's look-up table: each rule keeps its
+            highest-degree sample) or ``"mean"`` (degree-weighted mean per rule).
+        uncertainty_threshold: flag steps whose torque-interval width exceeds this, N, >= 0.
+        sigma_fraction: antecedent Gaussian sigma as a fraction of the sub-domain length, > 0
+            (default :data:`~controllers.rule_learning.SIGMA_PER_SUBDOMAIN` = 0.4247:
+            neighbouring sets cross at membership 0.5).
+        runtime_noise: Eq. 17 level alpha in [0, 1] applied to the approximators' outputs at
+            every step (module docstring); 0 (default): none.
+        runtime_seed: seed of the run-time noise, an integer >= 0; None (default): the
+            training seed.
+
+    After each step ``torque_interval`` holds the (lower, upper) torque (N) and
+    ``uncertainty_exceeded`` whether any width exceeded the threshold.
+    """
+
+    requires_fit = True
+    methods = ("max", "mean")
+
+    def __init__(self, type2: bool = True, kp: float = 100.0, kd: float = 10.0, n_sets: int = 2,
+                 blur_fraction: float = 0.1, spread_factor: float = 1.0, method: str = "max",
+                 uncertainty_threshold: float | None = None, sigma_fraction: float = SIGMA_PER_SUBDOMAIN,
+                 runtime_noise: float = 0.0, runtime_seed: int | None = None):
+        if not isinstance(type2, (bool, np.bool_)):
+            raise ValueError(f"type2 must be True (it2-fctc) or False (t1-fctc), got {type2!r}")
+        if method not in self.methods:
+            raise ValueError(f"method must be one of {', '.join(map(repr, self.methods))}, got {method!r}")
+        self.type2 = bool(type2)
+        self.kp, self.kd = number("kp", kp, 0.0), number("kd", kd, 0.0)
+        self.n_sets, self.method = integer("n_sets", n_sets, 1), method
+        blur_fraction = number("blur_fraction", blur_fraction, 0.0, 0.5)
+        spread_factor = number("spread_factor", spread_factor, 0.0)
+        self.blur_fraction = blur_fraction if self.type2 else 0.0
+        self.spread_factor = spread_factor if self.type2 else 0.0
+        self.uncertainty_threshold = None if uncertainty_threshold is None else \
+            number("uncertainty_threshold", uncertainty_threshold, 0.0)
+        self.sigma_fraction = number("sigma_fraction", sigma_fraction, 0.0, low_open=True)
+        self.runtime_noise = number("runtime_noise", runtime_noise, 0.0, 1.0)
+        self.runtime_seed = None if runtime_seed is None else integer("runtime_seed", runtime_seed)
+        self.training: dict = {}
+        self._system: IntervalFuzzySystem | None = None
+
+    @property
+    def name(self) -> str:  # type: ignore[override]
+        return "it2-fctc" if self.type2 else "t1-fctc"
+
+    @property
+    def system(self) -> IntervalFuzzySystem | None:
+        """The fitted approximators (None before :meth:`fit`)."""
+        return self._system
+
+    @system.setter
+    def system(self, system: IntervalFuzzySystem) -> None:
+        if system.grid.n_inputs != 4 or system.n_outputs != _fuzzy_kernel.N_OUTPUTS:
+            raise ValueError(f"system must map the 4 inputs of fuzzy_inputs to the {_fuzzy_kernel.N_OUTPUTS} "
+                             f"model elements, got {system.grid.n_inputs} inputs and {system.n_outputs} outputs")
+        self._system = system
+        self._compile([system], self.kp, self.kd, self.runtime_noise, [self.noise_seed])
+
+    @property
+    def noise_seed(self) -> int:
+        """Seed of the run-time noise: ``runtime_seed``, else the training seed (0 if none)."""
+        return self.training.get("seed", 0) if self.runtime_seed is None else self.runtime_seed
+
+    def fit(self, reference="ellipse", training_noise: float = 0.0, seed: int = 0,
+            env_kwargs: dict | None = None, excitation=None) -> RuleReport:
+        """Learn the approximators from a noise-free CTC run on ``reference`` whose recorded
+        matrices carry Eq. 17 noise of level ``training_noise`` in [0, 1] (seeded by ``seed``).
+
+        ``excitation``: further references (a name, a :class:`HarmonicReference` or a
+        sequence of them, e.g. ``"random-3"``) run after ``reference`` and learned from
+        too, for a richer training set; the report says how many rules were reached.
+        """
+        extra = [] if excitation is None else _references(excitation)
+        ref = make_reference(reference)
+        X, Y = record_training_data([ref, *extra], training_noise, seed, self.kp, self.kd, env_kwargs)
+        return self.fit_data(X, Y, training_noise, settings={
+            "reference": ref.name, "reference_duration": ref.duration, "seed": int(seed),
+            "env_kwargs": env_kwargs or {}, "excitation": [r.name for r in extra]})
+
+    def fit_data(self, X: np.ndarray, Y: np.ndarray, training_noise: float, settings: dict | None = None) -> RuleReport:
+        """Learn the approximators from recorded inputs ``X`` (T, 4) and targets ``Y`` (T, 21)
+        with training noise ``training_noise`` in [0, 1] (it sets the IT2 consequent spreads)."""
+        training_noise = number("training_noise", training_noise, 0.0, 1.0)
+        system, report = fit_fuzzy_system(
+            X, Y, n_sets=self.n_sets, blur_fraction=self.blur_fraction, sigma_fraction=self.sigma_fraction,
+            noise_level=training_noise, spread_factor=self.spread_factor, method=self.method)
+        self.training = {"training_noise": training_noise, **(settings or {})}
+        self.system = system
+        return report
+
+    def model_intervals(self, observation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper approximations of the 21 model elements at ``observation``
+        (without run-time noise; no draw is made)."""
+        if self._system is None:
+            raise RuntimeError(f"{self.name} is not fitted: call fit() or FuzzyCTC.load() first")
+        return self._system.evaluate(fuzzy_inputs(observation))
+
+    def _act(self, observation, model):
+        if self._system is None:
+            raise RuntimeError(f"{self.name} is not fitted: call fit() or FuzzyCTC.load() first")
+        return self._step(observation, per_row=False)
+
+    @classmethod
+    def stack(cls, controllers: Sequence[FuzzyCTC]) -> FuzzyCTCStack:
+        """One controller acting on an (N, 15) batch with ``controllers[i]`` on row ``i``
+        (:class:`FuzzyCTCStack`); ValueError unless they are fitted fuzzy CTCs whose
+        settings differ only in the training and the run-time seed."""
+        return FuzzyCTCStack(controllers)
+
     def config(self) -> dict:
         return {"name": self.name, "kp": self.kp, "kd": self.kd, "n_sets": self.n_sets,
                 "blur_fraction": self.blur_fraction, "spread_factor": self.spread_factor, "method": self.method,
-                "uncertainty_threshold": self.uncertainty_threshold, "training": self.training}
+                "uncertainty_threshold": self.uncertainty_threshold, "sigma_fraction": self.sigma_fraction,
+                "runtime_noise": self.runtime_noise, "runtime_seed": self.runtime_seed, "training": self.training}
 
     def save(self, path: str | Path) -> Path:
         """Write the fitted controller (rules and settings) to ``path`` (.npz)."""
-        if self.system is None:
+        if self._system is None:
             raise RuntimeError(f"{self.name} is not fitted: nothing to save")
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        arrays = {f"system_{k}": np.asarray(v) for k, v in self.system.to_dict().items()}
+        arrays = {f"system_{k}": np.asarray(v) for k, v in self._system.to_dict().items()}
         with tempfile.NamedTemporaryFile(dir=path.parent, prefix=path.name, suffix=".tmp", delete=False) as fh:
             np.savez(fh, format=np.array(FILE_FORMAT), config=np.array(json.dumps(self.config())), **arrays)
         os.replace(fh.name, path)  # atomic: a reader never sees a half-written file
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> "FuzzyCTC":
-        """Read a controller written by :meth:`save`; ValueError if the file is not one."""
+    def load(cls, path: str | Path) -> FuzzyCTC:
+        """Read a controller written by :meth:`save` (settings it lacks take their defaults);
+        ValueError if the file is not one."""
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as data:
@@ -176,12 +341,58 @@ class FuzzyCTC(Controller):
                     raise ValueError(f"format {str(data['format'])!r}")
                 config = json.loads(str(data["config"]))
                 system = {k[len("system_"):]: data[k] for k in data.files if k.startswith("system_")}
+            training = config.pop("training")
+            ctrl = cls(type2=config.pop("name") == "it2-fctc", **config)
+            ctrl.training = training
+            ctrl.system = IntervalFuzzySystem.from_dict(system)
         except FileNotFoundError:
             raise
         except Exception as exc:
             raise ValueError(f"{path} is not a fuzzy CTC file written by FuzzyCTC.save ({exc})") from exc
-        training = config.pop("training")
-        ctrl = cls(type2=config.pop("name") == "it2-fctc", **config)
-        ctrl.system = IntervalFuzzySystem.from_dict(system)
-        ctrl.training = training
         return ctrl
+
+
+class FuzzyCTCStack(_FuzzyStep):
+    """Fitted fuzzy CTCs acting together: on an (N, 15) batch, row ``i`` gets the torque,
+    torque interval and run-time noise ``controllers[i]`` would give it (one compiled call
+    for all rows). Built by :meth:`FuzzyCTC.stack`; it starts from :meth:`reset` (every
+    run-time stream at its seed) and does not change the controllers it was built from.
+
+    Args:
+        controllers: N >= 1 fitted :class:`FuzzyCTC` whose :meth:`~FuzzyCTC.config`
+            differ only in ``training`` and ``runtime_seed``.
+    """
+
+    def __init__(self, controllers: Sequence[FuzzyCTC]):
+        controllers = list(controllers)
+        if not controllers or not all(isinstance(c, FuzzyCTC) for c in controllers):
+            raise ValueError("controllers must be a non-empty sequence of FuzzyCTC")
+        unfitted = [i for i, c in enumerate(controllers) if c.system is None]
+        if unfitted:
+            raise ValueError(f"controllers {unfitted} are not fitted: only fitted FuzzyCTC can be stacked")
+
+        def setting(c):
+            return {k: v for k, v in c.config().items() if k not in ("training", "runtime_seed")}
+
+        first = controllers[0]
+        differ = sorted({k for c in controllers[1:] for k, v in setting(c).items() if v != setting(first)[k]})
+        if differ:
+            raise ValueError(f"controllers with different settings cannot be stacked: they differ in {differ}")
+        self.controllers = tuple(controllers)
+        self.uncertainty_threshold = first.uncertainty_threshold
+        self._compile([c.system for c in controllers], first.kp, first.kd, first.runtime_noise,
+                      [c.noise_seed for c in controllers])
+
+    @property
+    def name(self) -> str:  # type: ignore[override]
+        return self.controllers[0].name
+
+    def _act(self, observation, model):
+        n = len(self.controllers)
+        if observation.shape != (n, OBS_SIZE):
+            raise ValueError(f"observation must have shape ({n}, {OBS_SIZE}), one row per stacked controller, "
+                             f"got {observation.shape}")
+        return self._step(observation, per_row=True)
+
+    def config(self) -> dict:
+        return {"name": self.name, "stack": [c.config() for c in self.controllers]}
