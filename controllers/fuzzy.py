@@ -1,4 +1,4 @@
-"""Interval type-2 (IT2) fuzzy-logic engine (DESIGN.md section 3).
+"""Interval type-2 (IT2) fuzzy-logic engine (docs/design.md, section 3).
 
 * Gaussian sets: type-1 ``gaussian`` and the IT2 Gaussian with uncertain mean
   ``it2_gaussian`` (mean in ``[mean - delta, mean + delta]``).
