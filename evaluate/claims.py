@@ -5,19 +5,25 @@ Every claim gets its measured numbers with 95 % intervals, a verdict — ``holds
 called significant when the 95 % Student-t interval (of the difference, or of Eq. 18)
 excludes 0. The runs are those of ``table2``, ``sweep`` and ``timing``, plus a slice of
 ``sensitivity`` (the antecedent width at the paper's blur) to see whether a verdict
-depends on it.
+depends on it, the fuzzy controllers fitted on a richer training reference
+(:data:`RICH_EXCITATION`: does the rules' coverage change a verdict?) and with Eq. 17
+noise on their outputs at run time (the paper's matrices are noisy "during the
+simulations" too).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from evaluate import sensitivity
 from evaluate.execution import Job
-from evaluate.plan import BUDGET_MS, PAPER_CONTROLLERS, SWEEP_NOISE, TIMING_SEEDS, Settings
+from evaluate.plan import BUDGET_MS, FUZZY, PAPER_CONTROLLERS, SWEEP_NOISE, TIMING_SEEDS, Settings
 from evaluate.stats import aggregate, interval, performance_by_seed
 
+RICH_EXCITATION = "random-3"
+"""The path run after the ellipse for a richer fit: 15 of the 16 rules reached, against 8."""
 CLAIMS = {
     1: "CTC is the best controller without noise (alpha = 0)",
     2: "IT2 fuzzy CTC is better than T1 at alpha = 0",
@@ -43,6 +49,9 @@ def plan(settings: Settings) -> list[Job]:
     for sigma in sensitivity.sigma_fractions():
         specs += base.specs(("t1-fctc",), params={"sigma_fraction": sigma})
         specs += base.specs(("it2-fctc",), params={**sensitivity.DEFAULTS, "sigma_fraction": sigma})
+    specs += base.specs(FUZZY, fit={"excitation": RICH_EXCITATION})
+    for noise in (0.25,):
+        specs += replace(base, noise=(noise,)).specs(FUZZY, params={"runtime_noise": noise})
     return [Job(spec) for spec in dict.fromkeys(specs)]
 
 
@@ -54,12 +63,23 @@ def _sae(aggregates: list[dict], controller: str, noise: float, method: str | No
     return None
 
 
-def _eq18(performance: list[dict], method: str, noise: float, params: dict | None = None) -> dict | None:
+def _eq18(performance: list[dict], method: str, noise: float) -> dict | None:
     for p in performance:
-        if p["method"] == method and p["noise"] == noise and p["params"] == (params or {}) \
-                and p["model_error"] == 0.0 and p["payload"] == 0.0 and p["plant"] is None:
+        if p["method"] == method and p["noise"] == noise and p["model_error"] == 0.0 and p["payload"] == 0.0 \
+                and p["plant"] is None:
             return p
     return None
+
+
+def _variant(performance: list[dict], methods, noise: float, name: str) -> str:
+    """``name: <method> Eq. 18 [interval] (holds/fails)`` for a variant's performance entries."""
+    parts = []
+    for m in methods:
+        p = _eq18(performance, m, noise)
+        if p is not None:
+            verdict = {1: "IT2 better", -1: "IT2 worse", 0: "no significant difference"}[_sign(p)]
+            parts.append(f"{m} {_fmt(p, ' %')} ({verdict})")
+    return f"{name}: " + "; ".join(parts) if parts else ""
 
 
 def _paired(records: Sequence[dict], a: dict, b: dict) -> dict:
@@ -225,10 +245,15 @@ def _claim7(aggregates, methods) -> dict:
 
 
 def summarize(settings: Settings, records: list[dict], out: Path) -> dict:
-    """The claims table: per claim its statement, numbers, verdict and reason."""
+    """The claims table: per claim its statement, numbers, verdict and reason; claims 2 and 3
+    also with the richer fit and with run-time noise (``variants``)."""
     aggregates = aggregate(records)
-    plain = [r for r in records if r["params"] == {}]
+    plain = [r for r in records if r["params"] == {} and r["fit"] == {}]
     performance = performance_by_seed(plain)
+    rich = performance_by_seed([r for r in records if r["fit"] == {"excitation": RICH_EXCITATION}])
+    runtime = performance_by_seed([r for r in records if "runtime_noise" in r["params"]])
+    reached = sorted({r["model"]["rules"].split(":")[1].split(",")[0].strip() for r in records
+                      if r["status"] == "ok" and r["fit"] and r["model"] and r["model"]["rules"]})
     sigma_cells = performance_by_seed([r for r in records if "sigma_fraction" in r["params"]], pair=sensitivity._pair)
     methods = settings.methods
     results = {
@@ -240,5 +265,11 @@ def summarize(settings: Settings, records: list[dict], out: Path) -> dict:
         6: _claim6(records, aggregates, methods),
         7: _claim7(aggregates, methods),
     }
-    claims = [{"claim": n, "statement": CLAIMS[n], **results[n]} for n in sorted(results)]
+    for n, noise in ((2, 0.0), (3, 0.25)):
+        variants = [_variant(rich, methods, noise, f"fitted on the ellipse + {RICH_EXCITATION} "
+                                                   f"({', '.join(reached) or '?'})")]
+        if noise > 0:
+            variants.append(_variant(runtime, methods, noise, "with run-time noise"))
+        results[n]["variants"] = "; ".join(v for v in variants if v)
+    claims = [{"claim": n, "statement": CLAIMS[n], "variants": "", **results[n]} for n in sorted(results)]
     return {"runs": [r["key"] for r in records], "seeds": len(settings.seeds), "claims": claims}

@@ -138,10 +138,13 @@ def _sensitivity(exp: dict) -> list[str]:
 
 
 def _claims(exp: dict) -> list[str]:
-    rows = [[str(c["claim"]), c["statement"], c["numbers"], f"**{c['verdict']}**", c["reason"]] for c in exp["claims"]]
+    rows = [[str(c["claim"]), c["statement"], c["numbers"], f"**{c['verdict']}**", c["reason"], c["variants"] or "–"]
+            for c in exp["claims"]]
     return [f"## The paper's claims over {exp['seeds']} seeds", "",
-            "Numbers: mean [95% Student-t interval] over the seeds; Eq. 18 is computed per seed pair.", "",
-            *_table(["#", "claim", "measured", "verdict", "reason"], rows), ""]
+            "Numbers: mean [95% Student-t interval] over the seeds; Eq. 18 is computed per seed pair. Variants: the "
+            "same Eq. 18 with a richer training reference (more rules reached) and with run-time noise on the "
+            "fuzzy outputs.", "",
+            *_table(["#", "claim", "measured", "verdict", "reason", "variants"], rows), ""]
 
 
 def _timing(exp: dict) -> list[str]:
