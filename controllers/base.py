@@ -12,8 +12,7 @@ from numba import njit
 from psp3_gym._kernels import JIT
 from psp3_gym.simulation import OBS_SIZE
 
-MODEL_SHAPES = {"M": (3, 3), "C": (3, 3), "G": (3,)}
-"""Trailing shapes of the model a model-based controller acts on (``info["model"]``)."""
+_FLOAT64 = np.dtype(np.float64)
 
 
 def split_observation(observation: np.ndarray):
@@ -45,15 +44,20 @@ def _real_array(name: str, value) -> np.ndarray:
     return array.astype(np.float64, copy=False)
 
 
+def _float64(name: str, value) -> np.ndarray:
+    """``value`` itself if it is a float64 array (the hot path), else :func:`_real_array`."""
+    if type(value) is np.ndarray and value.dtype is _FLOAT64:
+        return value
+    return _real_array(name, value)
+
+
 def check_observation(observation) -> np.ndarray:
     """``observation`` as a float64 array of shape (15,) or (N, 15), checked to be finite.
 
     Raises:
         ValueError: naming the accepted shapes, or the first non-finite entry.
     """
-    obs = observation
-    if not (type(obs) is np.ndarray and obs.dtype == np.float64):
-        obs = _real_array("observation", obs)
+    obs = _float64("observation", observation)
     if obs.ndim not in (1, 2) or obs.shape[-1] != OBS_SIZE:
         raise ValueError(f"observation must have shape ({OBS_SIZE},) or (N, {OBS_SIZE}), got {obs.shape}")
     if not _all_finite(obs):
@@ -72,22 +76,22 @@ def check_model(model, batch: tuple[int, ...] = ()) -> dict[str, np.ndarray]:
     """
     if not isinstance(model, (dict, Mapping)):
         raise ValueError(f"model must be a dict with 'M', 'C' and 'G' (info['model']), got {type(model).__name__}")
-    arrays = []
-    for key, shape in MODEL_SHAPES.items():
-        if key not in model:
-            raise ValueError(f"model is missing {key!r}: it must hold 'M', 'C' and 'G' (info['model']) of shapes "
-                             f"{(*batch, 3, 3)}, {(*batch, 3, 3)} and {(*batch, 3)}")
-        value = model[key]
-        if not (type(value) is np.ndarray and value.dtype == np.float64):
-            value = _real_array(f"model[{key!r}]", value)
-        if value.shape != (*batch, *shape):
-            raise ValueError(f"model[{key!r}] must have shape {(*batch, *shape)} for an observation of shape "
-                             f"{(*batch, OBS_SIZE)}, got {value.shape}")
-        arrays.append(value)
-    if not _all_finite3(*arrays):
-        key = next(k for k, a in zip(MODEL_SHAPES, arrays, strict=True) if not np.isfinite(a).all())
+    matrix, vector = (*batch, 3, 3), (*batch, 3)
+    try:
+        M, C, G = model["M"], model["C"], model["G"]
+    except KeyError as missing:
+        raise ValueError(f"model is missing {missing.args[0]!r}: it must hold 'M', 'C' and 'G' (info['model']) of "
+                         f"shapes {matrix}, {matrix} and {vector}") from None
+    M, C, G = _float64("model['M']", M), _float64("model['C']", C), _float64("model['G']", G)
+    if M.shape != matrix or C.shape != matrix or G.shape != vector:
+        key, value, shape = next(entry for entry in (("M", M, matrix), ("C", C, matrix), ("G", G, vector))
+                                 if entry[1].shape != entry[2])
+        raise ValueError(f"model[{key!r}] must have shape {shape} for an observation of shape "
+                         f"{(*batch, OBS_SIZE)}, got {value.shape}")
+    if not _all_finite3(M, C, G):
+        key = next(k for k, a in (("M", M), ("C", C), ("G", G)) if not np.isfinite(a).all())
         raise ValueError(f"model[{key!r}] must be finite")
-    return {"M": arrays[0], "C": arrays[1], "G": arrays[2]}
+    return {"M": M, "C": C, "G": G}
 
 
 class Controller(ABC):

@@ -11,6 +11,28 @@ from psp3_gym._kernels import JIT
 from psp3_gym.validation import number
 
 
+@njit(**JIT)
+def _pd_law(obs, kp, kd):
+    """PD forces (N, 3) for observations obs (N, 15)."""
+    tau = np.empty((obs.shape[0], 3))
+    for n in range(obs.shape[0]):
+        o = obs[n]
+        for i in range(3):
+            tau[n, i] = kp * (o[6 + i] - o[i]) + kd * (o[9 + i] - o[3 + i])
+    return tau
+
+
+@njit(**JIT)
+def _pd_gravity_law(obs, G, kp, kd):
+    """PD-G forces (N, 3) for observations obs (N, 15) and gravity forces G (N, 3)."""
+    tau = np.empty((obs.shape[0], 3))
+    for n in range(obs.shape[0]):
+        o = obs[n]
+        for i in range(3):
+            tau[n, i] = G[n, i] + kp * (o[6 + i] - o[i]) - kd * o[3 + i]
+    return tau
+
+
 class PDController(Controller):
     """Joint-space PD: ``tau = Kp e + Kd de``, ``e = q_ref - q``; no model, no gravity term.
 
@@ -25,8 +47,9 @@ class PDController(Controller):
         self.kp, self.kd = number("kp", kp, 0.0), number("kd", kd, 0.0)
 
     def _act(self, observation, model):
-        obs = observation
-        return self.kp * (obs[..., 6:9] - obs[..., 0:3]) + self.kd * (obs[..., 9:12] - obs[..., 3:6])
+        if observation.ndim == 1:
+            return _pd_law(observation[None], self.kp, self.kd)[0]
+        return _pd_law(observation, self.kp, self.kd)
 
     def config(self) -> dict:
         return {"name": self.name, "kp": self.kp, "kd": self.kd}
@@ -45,8 +68,9 @@ class PDGravityController(PDController):
     uses_model = True
 
     def _act(self, observation, model):
-        obs = observation
-        return model["G"] + self.kp * (obs[..., 6:9] - obs[..., 0:3]) - self.kd * obs[..., 3:6]
+        if observation.ndim == 1:
+            return _pd_gravity_law(observation[None], model["G"][None], self.kp, self.kd)[0]
+        return _pd_gravity_law(observation, model["G"], self.kp, self.kd)
 
 
 @njit(**JIT)

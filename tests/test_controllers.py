@@ -218,7 +218,8 @@ def test_fit_arguments_are_range_checked(training_data):
     with pytest.raises(ValueError, match="non-empty sequence of references"):
         ctrl.fit(excitation=[])
     assert ctrl.system is None  # nothing was learned from a rejected call
-    three_inputs, _ = fit_fuzzy_system(X[:, :3], Y, noise_level=0.0)
+    with pytest.warns(UnreachedRulesWarning):
+        three_inputs, _ = fit_fuzzy_system(X[:, :3], Y, noise_level=0.0)
     with pytest.raises(ValueError, match="system must map the 4 inputs of fuzzy_inputs to the 21 model elements, "
                                          "got 3 inputs and 21 outputs"):
         ctrl.system = three_inputs
