@@ -11,6 +11,7 @@ from numba import njit
 
 from psp3_gym._kernels import JIT
 from psp3_gym.simulation import OBS_SIZE
+from psp3_gym.validation import integer, number
 
 _FLOAT64 = np.dtype(np.float64)
 
@@ -126,8 +127,10 @@ class Controller(ABC):
 
     def fit(self, reference="ellipse", training_noise: float = 0.0, seed: int = 0):
         """Learn from the nominal model on ``reference`` with Eq. 17 training noise of level
-        ``training_noise`` (seeded by ``seed``); returns a report or None. A no-op unless
-        ``requires_fit``."""
+        ``training_noise`` in [0, 1] (seeded by ``seed``, an integer >= 0); returns a report or
+        None. A no-op (that checks its arguments) unless ``requires_fit``."""
+        number("training_noise", training_noise, 0.0, 1.0)
+        integer("seed", seed)
         return None
 
     def save(self, path: str | Path) -> Path:
@@ -148,6 +151,8 @@ class Controller(ABC):
         per-row state: the first one. Controllers whose instances differ (fitted ones)
         override it. ValueError if the controllers cannot be stacked.
         """
+        if not controllers:
+            raise ValueError("controllers must hold at least one controller to stack")
         first = controllers[0]
         if any(c.config() != first.config() for c in controllers[1:]):
             raise ValueError(f"controllers {first.name!r} with different settings cannot be stacked")

@@ -118,6 +118,10 @@ def test_controllers_declare_what_they_need():
     assert (ctc.uses_model, ctc.requires_fit) == (True, False)
     assert (t1.uses_model, t1.requires_fit, t1.methods) == (False, True, ("max", "mean"))
     assert pd.fit() is None
+    with pytest.raises(ValueError, match=r"training_noise must be a finite number in \[0, 1\], got 2"):
+        pd.fit(training_noise=2)
+    with pytest.raises(ValueError, match="at least one controller"):
+        pd.stack([])
     with pytest.raises(NotImplementedError, match="nothing to save"):
         pd.save("x.npz")
 
