@@ -18,6 +18,9 @@ For row ``n`` of an (N, 15) observation batch, acting with system ``s`` of a
 ``settings`` is ``(Kp, Kd, alpha)``; ``generators`` (S, 2) the ``(next_double, state)``
 addresses of one NumPy generator per system. The output ``out`` holds the torque
 (``out[0]``), the lower (``out[1]``) and the upper torque (``out[2]``), N.
+
+numba's on-disk cache of these kernels is keyed on this file only: after editing
+:mod:`controllers.fuzzy`, touch this file (or delete its cache) so that they recompile.
 """
 
 from __future__ import annotations

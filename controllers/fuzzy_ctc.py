@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers import _fuzzy_kernel
-from controllers.base import Controller
+from controllers.base import Controller, check_observation
 from controllers.classic import CTCController
 from controllers.fuzzy import IntervalFuzzySystem, pack_systems
 from controllers.rule_learning import SIGMA_PER_SUBDOMAIN, RuleReport, fit_fuzzy_system
@@ -298,7 +298,7 @@ class FuzzyCTC(_FuzzyStep):
         (without run-time noise; no draw is made)."""
         if self._system is None:
             raise RuntimeError(f"{self.name} is not fitted: call fit() or FuzzyCTC.load() first")
-        return self._system.evaluate(fuzzy_inputs(observation))
+        return self._system.evaluate(fuzzy_inputs(check_observation(observation)))
 
     def _act(self, observation, model):
         if self._system is None:

@@ -248,6 +248,8 @@ def test_every_controller_rejects_a_malformed_observation(fitted, observation, m
     for ctrl in [controllers.make("pd"), controllers.make("pd-g"), controllers.make("ctc"), *fitted.values()]:
         with pytest.raises(ValueError, match=match):
             ctrl.predict(observation, model=model)
+    with pytest.raises(ValueError, match=match):
+        fitted["it2-fctc"].model_intervals(observation)
 
 
 def test_a_non_finite_observation_raises_instead_of_giving_nan_forces(fitted):
