@@ -286,6 +286,9 @@ class FuzzyCTC(_FuzzyStep):
         """Learn the approximators from recorded inputs ``X`` (T, 4) and targets ``Y`` (T, 21)
         with training noise ``training_noise`` in [0, 1] (it sets the IT2 consequent spreads)."""
         training_noise = number("training_noise", training_noise, 0.0, 1.0)
+        if np.ndim(X) != 2 or np.shape(X)[1] != 4 or np.ndim(Y) != 2 or np.shape(Y)[1] != _fuzzy_kernel.N_OUTPUTS:
+            raise ValueError(f"X must have shape (T, 4) (fuzzy_inputs) and Y (T, {_fuzzy_kernel.N_OUTPUTS}) (M, C, G), "
+                             f"got {np.shape(X)} and {np.shape(Y)}")
         system, report = fit_fuzzy_system(
             X, Y, n_sets=self.n_sets, blur_fraction=self.blur_fraction, sigma_fraction=self.sigma_fraction,
             noise_level=training_noise, spread_factor=self.spread_factor, method=self.method)

@@ -222,6 +222,9 @@ def test_fit_arguments_are_range_checked(training_data):
     with pytest.raises(ValueError, match="non-empty sequence of references"):
         ctrl.fit(excitation=[])
     assert ctrl.system is None  # nothing was learned from a rejected call
+    with pytest.raises(ValueError, match=r"X must have shape \(T, 4\) \(fuzzy_inputs\) and Y \(T, 21\) \(M, C, G\), "
+                                         r"got \(4000, 3\) and \(4000, 21\)"):
+        ctrl.fit_data(X[:, :3], Y, training_noise=0.25)
     with pytest.warns(UnreachedRulesWarning):
         three_inputs, _ = fit_fuzzy_system(X[:, :3], Y, noise_level=0.0)
     with pytest.raises(ValueError, match="system must map the 4 inputs of fuzzy_inputs to the 21 model elements, "
