@@ -59,17 +59,21 @@ def fitted(name: str, seed: int = 0, **kwargs) -> controllers.Controller:
     return ctrl
 
 
-def step_times_us(step, inputs, repeats: int) -> np.ndarray:
-    """Wall time of each ``step(*inputs[k])`` call, us, after a warm-up pass."""
-    for args in inputs[:200]:
-        step(*args)
-    times = []
-    for _ in range(repeats):
-        for args in inputs:
-            start = time.perf_counter()
+def step_times_us(rows: dict, repeats: int) -> dict[str, np.ndarray]:
+    """Wall time (us) of each call of each row's ``step(*inputs[k])``, after a warm-up pass.
+    The rows take turns pass by pass, so a burst of load on the shared machine spreads over
+    all of them instead of skewing one row's median."""
+    for step, inputs in rows.values():
+        for args in inputs[:200]:
             step(*args)
-            times.append(time.perf_counter() - start)
-    return np.array(times) * 1e6
+    times: dict[str, list] = {name: [] for name in rows}
+    for _ in range(repeats):
+        for name, (step, inputs) in rows.items():
+            for args in inputs:
+                start = time.perf_counter()
+                step(*args)
+                times[name].append(time.perf_counter() - start)
+    return {name: np.array(t) * 1e6 for name, t in times.items()}
 
 
 def main() -> None:
@@ -106,8 +110,7 @@ def main() -> None:
     medians = {}
     print(f"{'controller':16s} {'median us':>9s} {'p99 us':>8s} {'0.1.0 median':>12s} {'0.1.0 p99':>9s} "
           f"{'ratio':>6s} {'goal':>6s} {'share of 2 ms':>13s}")
-    for name, (step, inputs) in rows.items():
-        t = step_times_us(step, inputs, args.repeats)
+    for name, t in step_times_us(rows, args.repeats).items():
         medians[name] = median = float(np.median(t))
         old = compared.get(name, name)
         was, was_p99 = (f"{base[old]:12.1f}", f"{base_p99[old]:9.1f}") if old in base else (f"{'-':>12s}", f"{'-':>9s}")
