@@ -5,8 +5,8 @@ adds one; see :mod:`controllers.registry`.
 """
 
 from controllers.base import Controller, split_observation
-from controllers.classic import CTCController, PDController
+from controllers.classic import CTCController, PDController, PDGravityController
 from controllers.registry import ControllerSpec, available, make, register, spec
 
-__all__ = ["Controller", "ControllerSpec", "split_observation", "PDController", "CTCController", "available", "make",
-           "register", "spec"]
+__all__ = ["CTCController", "Controller", "ControllerSpec", "PDController", "PDGravityController", "available", "make",
+           "register", "spec", "split_observation"]

@@ -7,7 +7,8 @@ can draw from N generators in one call, consuming each exactly as
 ``Generator.random()`` would: the streams stay bit-identical to NumPy's, and a copy of
 a batch replays a single env with the same seed.
 
-The addresses are valid while the generators live: :class:`Generators` holds them.
+The addresses are valid while the generators live: :class:`Generators` holds them, and
+a copied or unpickled :class:`Generators` takes the addresses of its own copies.
 """
 
 from __future__ import annotations
@@ -48,6 +49,10 @@ class Generators:
         for k, rng in enumerate(self.generators):
             interface = rng.bit_generator.ctypes
             self.addresses[k] = ctypes.cast(interface.next_double, ctypes.c_void_p).value, interface.state_address
+
+    def __reduce__(self):
+        """Copies and pickles rebuild the addresses from the (copied) generators."""
+        return Generators, (self._source,)
 
     def same(self, generators: Sequence[np.random.Generator]) -> bool:
         """Whether ``generators`` are exactly the held ones (identity, in order)."""

@@ -62,7 +62,7 @@ class HarmonicReference:
 
     def joint_trajectory(self, robot: PSP3Robot, dt: float) -> JointTrajectory:
         """Sample the reference every ``dt`` seconds and map it to the joints."""
-        steps = int(round(self.duration / dt))
+        steps = round(self.duration / dt)
         if steps < 1 or abs(steps * dt - self.duration) > 1e-9 * max(1.0, self.duration):
             raise ValueError(f"dt must divide the reference duration {self.duration} s, got dt={dt}")
         t = np.arange(steps + 1) * dt
@@ -83,7 +83,7 @@ def _home_tip(robot: PSP3Robot) -> np.ndarray:
 
 def ellipse(robot: PSP3Robot | None = None, *, radii=(0.012, 0.012, 0.030), period: float = 4.0,
             laps: int = 1) -> HarmonicReference:
-    """The paper's spatial ellipse (DESIGN section 2): ``p_home + (rx cos wt, ry sin wt, rz sin wt)``."""
+    """The paper's spatial ellipse (``docs/design.md``, "References"): ``p_home + (rx cos wt, ry sin wt, rz sin wt)``."""
     robot = robot or PSP3Robot()
     rx, ry, rz = radii
     return HarmonicReference(

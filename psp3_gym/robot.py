@@ -44,7 +44,7 @@ def _unbatch(single: bool, *arrays: np.ndarray):
 
 def _skew(u: np.ndarray) -> np.ndarray:
     """Batched cross-product matrices, (N, 3) -> (N, 3, 3)."""
-    S = np.zeros(u.shape[:-1] + (3, 3))
+    S = np.zeros((*u.shape[:-1], 3, 3))
     S[..., 0, 1], S[..., 0, 2] = -u[..., 2], u[..., 1]
     S[..., 1, 0], S[..., 1, 2] = u[..., 2], -u[..., 0]
     S[..., 2, 0], S[..., 2, 1] = -u[..., 1], u[..., 0]

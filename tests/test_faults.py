@@ -204,3 +204,20 @@ def test_a_million_random_steps_single_and_vector():
             obs, _ = env.reset()
     assert bad == 0
     assert ended > 1000  # random forces do leave the workspace: termination was exercised
+
+
+def test_copied_and_unpickled_envs_draw_from_their_own_generators():
+    """The compiled draws use the generators' memory addresses: a copy must use its own."""
+    import copy
+    import pickle
+
+    for env, batch in ((PSP3Env(noise_level=0.3, model_error=0.1), None), (PSP3VectorEnv(num_envs=3, noise_level=0.3), 3)):
+        action = np.full(3, 90.0) if batch is None else np.full((batch, 3), 90.0)
+        env.reset(seed=5)
+        env.step(action)
+        twins = [copy.deepcopy(env), pickle.loads(pickle.dumps(env))]
+        for _ in range(30):
+            steps = [e.step(action) for e in (env, *twins)]
+            for twin in steps[1:]:
+                np.testing.assert_array_equal(twin[0], steps[0][0])
+                np.testing.assert_array_equal(twin[4]["model"]["M"], steps[0][4]["model"]["M"])
