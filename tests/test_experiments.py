@@ -76,3 +76,21 @@ def test_claims_verdicts_follow_the_numbers(tmp_path, ctc_p99, verdict7):
     assert verdicts[7] == verdict7
     numbers = {c["claim"]: c["numbers"] for c in summary["claims"]}
     assert "max: 10 %" in numbers[3] and "mean: -5 %" in numbers[3]
+
+
+def test_sensitivity_command_writes_its_panels_and_heat_map(tmp_path):
+    import json
+
+    from evaluate.cli import main
+
+    assert main(["sensitivity", "--methods", "max", "--noise", "0.25", "--seeds", "2", "--duration", "0.05",
+                 "--jobs", "1", "--out", str(tmp_path)]) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    exp = results["experiments"]["sensitivity"]
+    assert [p["axis"] for p in exp["panels"]] == ["blur_fraction", "spread_factor"]
+    n_sigma = len(sensitivity.SIGMA_SCALES)
+    assert len(results["runs"]) == 2 * (n_sigma + n_sigma * len(sensitivity.BLURS) + n_sigma * (len(sensitivity.SPREADS) - 1))
+    zero_blur = np.array(exp["panels"][0]["mean"])[:, 0]
+    np.testing.assert_array_equal(zero_blur, 0.0)  # no blur: IT2 and T1 are the same controller
+    assert (tmp_path / "sensitivity-max.png").read_bytes()[:4] == b"\x89PNG"
+    assert "Sensitivity of Eq. 18" in (tmp_path / "report.md").read_text()
