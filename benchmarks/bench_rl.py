@@ -1,117 +1,159 @@
-"""Reinforcement learning on a wall-time budget: SAC, and SAC as a residual on a zoo controller.
+"""Reinforcement learning benchmarks: training throughput, and tracking trials of psp3-train.
 
-For each run: measure the training throughput on a short calibration run, train for the
-number of policy steps that fits ``--budget`` minutes, then evaluate the trained
-``rl:PATH`` controller (and its residual base, for reference) through the evaluation
-harness's episode loop (``evaluate.runner.execute``: 1 ms env, full 4 s ellipse) at
-alpha = 0 and 0.25 over ``--seeds`` seeds. Reports the policy steps, the wall time, the
-throughput in env steps (1 ms) per second, the share of the training time spent inside
-the env's ``step``/``reset`` and the tip SAE (m, sum over the 4000 steps of ``tip_error``).
+Subcommands (results appended to ``benchmarks/results_rl.json``; every figure is stored
+with the machine's load average, read before and after it):
 
-Run: python benchmarks/bench_rl.py [--budget 12] [--residual pd] [--out results/bench_rl]
-(about 2 x budget + 3 minutes; results also in OUT/bench_rl.json). The SAE of an episode
-that leaves the workspace covers its steps up to then only: see ``terminated`` and ``steps_mean``.
+- ``throughput``: env steps (1 ms) and policy steps per second of ``psp3-train``'s
+  training loop (gradient updates included, no evaluations) for each algorithm at its
+  default ``n_envs`` (or ``--n-envs``), median of ``--repeats`` short runs.
+- ``trial``: train one configuration (``--set FIELD=VALUE`` for :class:`TrainSettings`,
+  ``--hyperparams KEY=VALUE`` for the hyperparameter file) on ``--seeds`` training seeds,
+  one after the other, then evaluate each policy through the evaluation harness's
+  one-episode loop (``evaluate.runner.execute``: the 4 s ellipse at 1 ms, alpha = 0,
+  harness seed 0): SAE (m), mean tip error (mm), whether it left the workspace, and the
+  training wall time. With no ``--set``/``--hyperparams`` it is the default ``psp3-train`` run.
+- ``baselines``: the zoo's PD, PD with gravity compensation (``pd-g``) and CTC on the
+  same episode, at alpha = 0 and 0.25.
+- ``table``: the Markdown table of every trial (for docs/rl.md).
+
+Run: python benchmarks/bench_rl.py throughput | trial --label NAME [...] | baselines | table
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
+import os
+import statistics
+import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
+from controllers.rl.hyperparams import parse_overrides, resolve
 from controllers.rl.settings import TrainSettings
 from controllers.rl.train import train
 from evaluate.runner import RunSpec, execute
 
-CALIBRATION_STEPS = 1500
-"""Policy steps of the throughput calibration run (all but the first 100 with a gradient step)."""
+RESULTS = Path(__file__).with_name("results_rl.json")
+THROUGHPUT_STEPS = {"ppo": 400_000, "sac": 8_000, "td3": 8_000}
+"""Policy steps of a throughput run (about 20-40 s each on 2 cores)."""
 
 
-def calibrate(settings: TrainSettings, out: Path) -> float:
-    """Policy steps per second of ``settings``' training (gradient updates from step 100 on)."""
-    calib = dataclasses.replace(settings, hyperparams={"n_timesteps": CALIBRATION_STEPS, "learning_starts": 100})
-    return train(calib, out, eval_freq=0, progress=False)["policy_steps_per_s"]
+def load() -> list[float]:
+    """The 1, 5 and 15 min load averages."""
+    return [round(x, 2) for x in os.getloadavg()]
 
 
-def evaluate_sae(controller: str, noises: list[float], seeds: list[int], out: Path) -> dict[str, dict]:
-    """Mean, min and max tip SAE (m) of ``controller`` over ``seeds`` at each noise level."""
-    results = {}
-    for noise in noises:
-        records = [execute(RunSpec(controller=controller, method="max" if controller.endswith("fctc") else None,
-                                   noise=noise, seed=seed), out) for seed in seeds]
-        failed = [r["error"] for r in records if r["status"] != "ok"]
-        if failed:
-            raise RuntimeError(f"evaluation of {controller} failed:\n{failed[0]}")
-        sae = [r["sae"] for r in records]
-        results[f"{noise:g}"] = {"sae_mean": float(np.mean(sae)), "sae_min": float(np.min(sae)),
-                                 "sae_max": float(np.max(sae)), "terminated": sum(r["terminated"] for r in records),
-                                 "steps_mean": float(np.mean([r["steps"] for r in records])),
-                                 "step_time_median_ms": float(np.median([r["step_time_median_ms"] for r in records]))}
-    return results
+def results() -> dict:
+    return json.loads(RESULTS.read_text()) if RESULTS.exists() else {"throughput": [], "trials": [], "baselines": []}
 
 
-def bench(settings: TrainSettings, budget_s: float, out: Path, noises: list[float], seeds: list[int]) -> dict:
-    """Calibrate, train for ``budget_s`` seconds' worth of steps, evaluate; the run's record."""
-    rate = calibrate(settings, out / "calibration")
-    steps = max(1000, int(rate * budget_s) // 1000 * 1000)
-    print(f"{settings.tag}: {rate:.0f} policy steps/s in calibration -> {steps} steps", flush=True)
-    run = dataclasses.replace(settings, hyperparams={"n_timesteps": steps})
-    folder = out / run.tag
-    summary = train(run, folder, eval_freq=steps // 10, progress=False)
-    record = {"settings": run.to_dict(), "folder": str(folder), "calibration_policy_steps_per_s": rate,
-              **summary, "sae": evaluate_sae(f"rl:{folder}", noises, seeds, out / "eval")}
-    if (folder / "best").is_dir():
-        record["best_sae"] = evaluate_sae(f"rl:{folder / 'best'}", noises, seeds, out / "eval")
-    if settings.residual:
-        record["base_sae"] = evaluate_sae(settings.residual, noises, seeds, out / "eval")
-    return record
+def store(section: str, record: dict) -> None:
+    data = results()
+    data[section].append(record)
+    RESULTS.write_text(json.dumps(data, indent=1) + "\n")
 
 
-def _sae_cells(sae: dict[str, dict], noises: list[float]) -> str:
-    """``mean SAE`` per noise level, with the crashed episodes and their mean length if any."""
-    cells = []
-    for a in noises:
-        cell = sae[f"{a:g}"]
-        crash = f" ({cell['terminated']} crashed, {cell['steps_mean']:.0f} st)" if cell["terminated"] else ""
-        cells.append(f"{cell['sae_mean']:.3f}{crash}".ljust(26))
-    return "  ".join(cells)
+def throughput(args) -> None:
+    for algo in args.algos.split(","):
+        n_envs = args.n_envs or resolve(algo).n_envs
+        runs = []
+        for _ in range(args.repeats):
+            with tempfile.TemporaryDirectory() as out:
+                hp = {"n_timesteps": THROUGHPUT_STEPS[algo], "n_envs": n_envs}
+                before = load()
+                summary = train(TrainSettings(algo=algo, hyperparams=hp), Path(out) / "run", eval_freq=0,
+                                progress=False)
+                runs.append({k: summary[k] for k in ("env_steps_per_s", "policy_steps_per_s", "env_share",
+                                                     "train_time_s")} | {"load_before": before, "load_after": load()})
+        record = {"algo": algo, "n_envs": n_envs, "policy_steps": THROUGHPUT_STEPS[algo], "runs": runs,
+                  "env_steps_per_s_median": statistics.median(r["env_steps_per_s"] for r in runs),
+                  "policy_steps_per_s_median": statistics.median(r["policy_steps_per_s"] for r in runs),
+                  "time": time.strftime("%Y-%m-%d %H:%M")}
+        store("throughput", record)
+        print(f"{algo} n_envs={n_envs}: {record['env_steps_per_s_median']:.0f} env steps/s, "
+              f"{record['policy_steps_per_s_median']:.0f} policy steps/s (median of {args.repeats}; "
+              f"env share {statistics.median(r['env_share'] for r in runs):.2f}; "
+              f"load {runs[0]['load_before']} -> {runs[-1]['load_after']})", flush=True)
+
+
+def harness(controller: str, out: Path, noise: float = 0.0) -> dict:
+    """The harness's record of ``controller`` on the 4 s ellipse, seed 0, at ``noise`` alpha."""
+    record = execute(RunSpec.make(controller, None, noise, 0), out)
+    if record["status"] != "ok":
+        raise RuntimeError(f"evaluation of {controller} failed:\n{record['error']}")
+    return {k: record[k] for k in ("sae", "mean_tip_error_mm", "max_tip_error_mm", "terminated", "steps")}
+
+
+def trial(args) -> None:
+    fields = parse_overrides(args.set)
+    overrides = parse_overrides(args.hyperparams)
+    out = Path(args.out) / args.label
+    seeds = [int(s) for s in args.seeds.split(",")]
+    per_seed = []
+    for seed in seeds:
+        settings = TrainSettings(seed=seed, hyperparams=overrides, **fields)
+        before = load()
+        summary = train(settings, out / f"s{seed}", force=True, progress=False)
+        row = {"seed": seed, "wall_time_s": round(summary["wall_time_s"], 1),
+               "env_steps_per_s": round(summary["env_steps_per_s"]), "policy_steps": summary["policy_steps"],
+               "load_before": before, "load_after": load(),
+               "final": harness(f"rl:{out / f's{seed}'}", out / "eval"),
+               "best": harness(f"rl:{out / f's{seed}' / 'best'}", out / "eval")}
+        per_seed.append(row)
+        print(f"{args.label} seed {seed}: {row['wall_time_s']:.0f} s, final {row['final']['mean_tip_error_mm']:.2f} mm "
+              f"(SAE {row['final']['sae']:.3f} m{', LEFT THE WORKSPACE' if row['final']['terminated'] else ''}), "
+              f"best {row['best']['mean_tip_error_mm']:.2f} mm; load {before} -> {row['load_after']}", flush=True)
+    record = {"label": args.label, "note": args.note, "settings": fields, "hyperparams": overrides,
+              "resolved": resolve(TrainSettings(**fields).algo, overrides).to_dict(), "seeds": per_seed,
+              "time": time.strftime("%Y-%m-%d %H:%M")}
+    store("trials", record)
+
+
+def baselines(args) -> None:
+    out = Path(args.out) / "baselines"
+    record = {f"{name} a{noise:g}": harness(name, out, noise) for name in ("pd", "pd-g", "ctc") for noise in (0.0, 0.25)}
+    for name, r in record.items():
+        print(f"{name}: SAE {r['sae']:.4f} m, mean tip error {r['mean_tip_error_mm']:.3f} mm")
+    store("baselines", {**record, "time": time.strftime("%Y-%m-%d %H:%M"), "load": load()})
+
+
+def table(args) -> None:
+    print("| trial | settings | per seed: mean tip error mm (SAE m) | left the workspace | wall time s | load |")
+    print("|---|---|---|---|---|---|")
+    for t in results()["trials"]:
+        changes = ", ".join(f"{k}={v}" for k, v in {**t["settings"], **t["hyperparams"]}.items()) or "defaults"
+        cells = " / ".join(f"{s['final']['mean_tip_error_mm']:.1f} ({s['final']['sae']:.2f})" for s in t["seeds"])
+        crashed = sum(s["final"]["terminated"] for s in t["seeds"])
+        walls = "-".join(f"{w:.0f}" for w in sorted({min(s['wall_time_s'] for s in t['seeds']),
+                                                      max(s['wall_time_s'] for s in t['seeds'])}))
+        loads = f"{min(s['load_before'][0] for s in t['seeds']):.1f}-{max(s['load_after'][0] for s in t['seeds']):.1f}"
+        print(f"| {t['label']} | {changes} | {cells} | {crashed} of {len(t['seeds'])} | {walls} | {loads} |")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--budget", type=float, default=12.0, help="training minutes per run (default: %(default)s)")
-    parser.add_argument("--residual", default="pd", help="base of the residual run, or 'none' (default: %(default)s)")
-    parser.add_argument("--noise", type=float, default=0.25, help="training noise alpha (default: %(default)s)")
-    parser.add_argument("--termination-penalty", type=float, default=TrainSettings.termination_penalty,
-                        help="TrainSettings.termination_penalty (default: %(default)s)")
-    parser.add_argument("--skip-pure", action="store_true", help="only the residual run")
-    parser.add_argument("--seeds", type=int, default=3, help="evaluation seeds per noise level (default: %(default)s)")
-    parser.add_argument("--out", default="results/bench_rl", help="output folder (default: %(default)s)")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("throughput")
+    p.add_argument("--algos", default="ppo,sac,td3")
+    p.add_argument("--n-envs", type=int, default=None, help="default: each algorithm's")
+    p.add_argument("--repeats", type=int, default=3)
+    p.set_defaults(run=throughput)
+    p = sub.add_parser("trial")
+    p.add_argument("--label", required=True)
+    p.add_argument("--note", default="")
+    p.add_argument("--seeds", default="0,1,2,3,4")
+    p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="TrainSettings fields")
+    p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE")
+    p.add_argument("--out", default="results/bench_rl")
+    p.set_defaults(run=trial)
+    p = sub.add_parser("baselines")
+    p.add_argument("--out", default="results/bench_rl")
+    p.set_defaults(run=baselines)
+    p = sub.add_parser("table")
+    p.set_defaults(run=table)
     args = parser.parse_args()
-    out = Path(args.out)
-    noises, seeds = [0.0, 0.25], list(range(args.seeds))
-    common = {"noise": args.noise, "termination_penalty": args.termination_penalty}
-    runs = [] if args.skip_pure else [TrainSettings(**common)]
-    if args.residual != "none":
-        runs.append(TrainSettings(residual=args.residual, **common))
-    start = time.perf_counter()
-    records = []
-    for settings in runs:
-        records.append(bench(settings, 60 * args.budget, out, noises, seeds))
-        (out / "bench_rl.json").write_text(json.dumps(records, indent=2))
-    print(f"\n{'run':<28} {'policy steps':>12} {'wall s':>8} {'env steps/s':>11} {'env share':>9}  "
-          + "  ".join(f"{'SAE a=' + f'{a:g}':<26}" for a in noises))
-    for r in records:
-        print(f"{Path(r['folder']).name:<28} {r['policy_steps']:>12} {r['wall_time_s']:>8.0f} "
-              f"{r['env_steps_per_s']:>11.0f} {100 * r['env_share']:>8.1f}%  " + _sae_cells(r["sae"], noises))
-        for key, label in (("best_sae", "best periodic evaluation"), ("base_sae", f"base {r['settings']['residual']}")):
-            if key in r:
-                print(f"{'  ' + label:<74}" + _sae_cells(r[key], noises))
-    print(f"total {time.perf_counter() - start:.0f} s; results in {out / 'bench_rl.json'}")
+    args.run(args)
 
 
 if __name__ == "__main__":

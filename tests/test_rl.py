@@ -16,17 +16,17 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
-import controllers  # noqa: E402
-import psp3_gym  # noqa: E402
-from controllers.rl import INSTALL_HINT  # noqa: E402
-from controllers.rl.agent import RLController  # noqa: E402
-from controllers.rl.curves import COLUMNS  # noqa: E402
-from controllers.rl.hyperparams import HYPERPARAMS_FILE, parse_overrides, read_file, resolve  # noqa: E402
-from controllers.rl.settings import ALGORITHMS, TrainSettings  # noqa: E402
-from controllers.rl.task import ForceMap, tracking_features  # noqa: E402
-from controllers.rl.train import build, main, train  # noqa: E402
-from psp3_gym.env import PSP3Env  # noqa: E402
-from psp3_gym.vector_env import PSP3VectorEnv  # noqa: E402
+import controllers
+import psp3_gym
+from controllers.rl import INSTALL_HINT
+from controllers.rl.agent import RLController
+from controllers.rl.curves import COLUMNS
+from controllers.rl.hyperparams import HYPERPARAMS_FILE, parse_overrides, read_file, resolve
+from controllers.rl.settings import ALGORITHMS, TrainSettings
+from controllers.rl.task import ForceMap, tracking_features
+from controllers.rl.train import build, main, train
+from psp3_gym.env import PSP3Env
+from psp3_gym.vector_env import PSP3VectorEnv
 
 DURATION = 0.05  # s: a 50-step reference (10 policy steps) keeps training runs to seconds
 TINY = {"n_timesteps": 300, "n_envs": 2, "learning_starts": 50, "batch_size": 32, "policy_kwargs": {"net_arch": [32, 32]}}
@@ -100,7 +100,7 @@ def test_force_map_arithmetic(observation):
     base, _ = pd.predict(observation)
     residual = ForceMap(50.0, pd)
     np.testing.assert_array_equal(residual(np.zeros(3), observation), base)  # zero learned action: the base exactly
-    np.testing.assert_allclose(residual(np.array([0.5, -1.0, 2.0]), observation), base + [25.0, -50.0, 50.0])
+    np.testing.assert_allclose(residual(np.array([0.5, -1.0, 2.0]), observation), base + np.array([25.0, -50.0, 50.0]))
     np.testing.assert_allclose(ForceMap(500.0)(np.array([0.2, -0.4, 3.0]), observation), [100.0, -200.0, 500.0])
     with pytest.raises(ValueError, match="scale"):
         ForceMap(0.0)
@@ -171,7 +171,7 @@ def test_hyperparams_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="no hyperparameter file"):
         resolve("sac", path=tmp_path / "none.yml")
     (tmp_path / "bad.yml").write_text("- a list\n")
-    with pytest.raises(ValueError, match="bad.yml must map"):
+    with pytest.raises(ValueError, match=r"bad\.yml must map"):
         resolve("sac", path=tmp_path / "bad.yml")
 
 
@@ -283,6 +283,22 @@ def test_rl_controller_in_the_evaluation_runner(sac_folder):
     assert record["status"] == "ok", record["error"]
     assert record["steps"] == 50 or record["terminated"]
     assert record["sae"] > 0
+
+
+@pytest.mark.parametrize("folder", ["sac_folder", "ctc_residual_folder"])
+def test_harness_runs_the_seeds_of_a_policy_as_one_batch(folder, request, tmp_path):
+    """The same records as one episode per seed; the residual's rows get different noisy models."""
+    runner = pytest.importorskip("evaluate.runner")
+    name = f"rl:{request.getfixturevalue(folder)}"
+    specs = [runner.RunSpec.make(name, None, 0.25, seed, duration=DURATION) for seed in range(3)]
+    batch = runner.execute_batch(specs, tmp_path / "batch")
+    alone = [runner.execute(spec, tmp_path / "alone") for spec in specs]
+    for b, a in zip(batch, alone, strict=True):
+        assert b["status"] == a["status"] == "ok", (b["error"], a["error"])
+        assert b["batch_size"] == 3
+        assert {k: b[k] for k in ("sae", "rms_force", "steps", "terminated")} == \
+            {k: a[k] for k in ("sae", "rms_force", "steps", "terminated")}
+    assert (len({r["sae"] for r in alone}) == 3) == (folder == "ctc_residual_folder")
 
 
 def test_deterministic_actions(sac_folder, observation):
@@ -417,7 +433,7 @@ def test_incomplete_or_corrupt_folder(sac_folder, tmp_path):
     with pytest.raises(FileNotFoundError, match=str(broken / "settings.json")):
         controllers.make(f"rl:{broken}")
     (tmp_path / "weights.bin").write_bytes(b"x")
-    with pytest.raises(ValueError, match="weights.bin is not an RL model folder"):
+    with pytest.raises(ValueError, match=r"weights\.bin is not an RL model folder"):
         controllers.make(f"rl:{tmp_path / 'weights.bin'}")
 
 
@@ -442,7 +458,8 @@ for pkg in (psp3_gym, controllers, evaluate):
 heavy = sorted(m for m in ("torch", "stable_baselines3") if m in sys.modules)
 assert not heavy, heavy
 """
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env={**os.environ, "MPLBACKEND": "Agg"})
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            env={**os.environ, "MPLBACKEND": "Agg"})
     assert result.returncode == 0, result.stderr[-2000:]
 
 
@@ -470,7 +487,7 @@ assert not heavy, heavy
 def test_cli_bad_arguments(argv, message, capsys, tmp_path):
     out = tmp_path / "run"
     with pytest.raises(SystemExit) as exc:
-        main(argv + ["--duration", str(DURATION), "--out", str(out)])
+        main([*argv, "--duration", str(DURATION), "--out", str(out)])
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err

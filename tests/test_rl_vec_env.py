@@ -13,15 +13,15 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from stable_baselines3 import PPO, SAC, TD3  # noqa: E402
-from stable_baselines3.common.monitor import Monitor  # noqa: E402
-from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize  # noqa: E402
+from stable_baselines3 import PPO, SAC, TD3
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-import controllers  # noqa: E402
-from controllers.rl.settings import TrainSettings, make_vec_env  # noqa: E402
-from controllers.rl.task import FEATURE_SIZE, ForceMap, tracking_features  # noqa: E402
-from controllers.rl.vec_env import TrackingVecEnv  # noqa: E402
-from psp3_gym.env import PSP3Env  # noqa: E402
+import controllers
+from controllers.rl.settings import TrainSettings, make_vec_env
+from controllers.rl.task import FEATURE_SIZE, ForceMap, tracking_features
+from controllers.rl.vec_env import TrackingVecEnv
+from psp3_gym.env import PSP3Env
 
 
 class SingleTask(gym.Wrapper):
@@ -43,15 +43,15 @@ class SingleTask(gym.Wrapper):
         return tracking_features(obs), info
 
     def step(self, action):
-        total = 0.0
-        for steps in range(1, self.hold + 1):
+        total, held = 0.0, 0
+        for _ in range(self.hold):
             obs, reward, terminated, truncated, info = self.env.step(self.force_map(action, *self.last))
             self.last = obs, info["model"]
             self.env_steps += 1
-            total += float(reward)
+            total, held = total + float(reward), held + 1
             if terminated or truncated:
                 break
-        reward = total / steps
+        reward = total / held
         if terminated:
             sim = self.env.unwrapped.sim
             reward -= self.penalty * np.ceil((sim.max_steps - sim.step_index[0]) / self.hold)
@@ -76,7 +76,7 @@ def without_time(infos):
 
 
 def assert_same_steps(a, b, label):
-    for name, x, y in zip(("observation", "reward", "done"), a[:3], b[:3]):
+    for name, x, y in zip(("observation", "reward", "done"), a[:3], b[:3], strict=True):
         assert x.dtype == y.dtype and x.shape == y.shape, (label, name)
         np.testing.assert_array_equal(x, y, err_msg=f"{label}: {name}")
     np.testing.assert_equal(without_time(a[3]), without_time(b[3]), err_msg=f"{label}: infos")

@@ -50,7 +50,7 @@ class RLController(Controller):
         return self.agent.base is not None and self.agent.base.uses_model
 
     @classmethod
-    def load(cls, path: str | Path) -> "RLController":
+    def load(cls, path: str | Path) -> RLController:
         """The policy in the model folder ``path`` (errors: :func:`controllers.rl.storage.load_agent`)."""
         return cls(load_agent(path))
 

@@ -7,11 +7,10 @@ Imports Stable-Baselines3: import this module only once :func:`controllers.rl.re
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
-
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm.auto import tqdm
 

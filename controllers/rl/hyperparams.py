@@ -5,10 +5,10 @@ from __future__ import annotations
 import ast
 import importlib.resources
 import inspect
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 from psp3_gym.validation import integer, number
 

@@ -106,7 +106,7 @@ class TrainSettings:
     @property
     def hold(self) -> int:
         """Env steps (1 ms) per policy action."""
-        return int(round(self.control_period / ENV_DT))
+        return round(self.control_period / ENV_DT)
 
     @property
     def force_scale(self) -> float:
@@ -139,7 +139,7 @@ class TrainSettings:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "TrainSettings":
+    def from_dict(cls, data: dict[str, Any]) -> TrainSettings:
         """Settings from :meth:`to_dict`; ValueError on unknown or invalid fields."""
         unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
         if unknown:
@@ -175,5 +175,13 @@ def algorithm_class(algo: str):
     return {"sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}[algo]
 
 
-__all__ = ["ALGORITHMS", "ENV_DT", "FORCE_LIMIT", "RESIDUAL_SCALE", "TrainSettings", "make_base", "make_vec_env",
-           "algorithm_class"]
+__all__ = [
+    "ALGORITHMS",
+    "ENV_DT",
+    "FORCE_LIMIT",
+    "RESIDUAL_SCALE",
+    "TrainSettings",
+    "algorithm_class",
+    "make_base",
+    "make_vec_env",
+]

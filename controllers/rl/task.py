@@ -61,4 +61,4 @@ class ForceMap:
         return base_action + learned
 
 
-__all__ = ["FEATURE_SIZE", "tracking_features", "ForceMap"]
+__all__ = ["FEATURE_SIZE", "ForceMap", "tracking_features"]

@@ -90,7 +90,7 @@ class TrackingVecEnv(VecEnv):
         start = time.perf_counter()
         rngs = self.rngs or [None] * self.num_envs
         self.rngs = [seeding.np_random(s)[0] if s is not None or rng is None else rng
-                     for s, rng in zip(self._seeds, rngs)]
+                     for s, rng in zip(self._seeds, rngs, strict=True)]
         self._reset_seeds()
         self._reset_options()
         self.force_map.reset()
@@ -155,7 +155,7 @@ class TrackingVecEnv(VecEnv):
         for k in copies:
             self._plants[k] = {key: value[k].item() if value.ndim == 1 else tuple(value[k].tolist())
                                for key, value in sim.plant_info.items()}
-        for k, info in zip(copies, self._infos(copies, step=False)):
+        for k, info in zip(copies, self._infos(copies, step=False), strict=True):
             self.reset_infos[k] = info
 
     def _model(self) -> dict[str, np.ndarray]:
@@ -173,10 +173,10 @@ class TrackingVecEnv(VecEnv):
                   "time": t, "plant": dict(self._plants[k])}
                  for k, M, C, G, tip, tip_ref, error, t in
                  zip(copies, model["M"], model["C"], model["G"], batch["tip"], batch["tip_ref"],
-                     batch["tip_error"].tolist(), np.asarray(batch["time"]).tolist())]
+                     batch["tip_error"].tolist(), np.asarray(batch["time"]).tolist(), strict=True)]
         if step:
             for info, tau, reward_tip, reward_force in zip(infos, sim.tau[copies], sim.rewards[copies, 1].tolist(),
-                                                           sim.rewards[copies, 2].tolist()):
+                                                           sim.rewards[copies, 2].tolist(), strict=True):
                 info.update(tau=tau, reward_tip=reward_tip, reward_force=reward_force)
         return infos
 
