@@ -56,7 +56,7 @@ def episode(ctrl, noise: float = 0.0, seed: int = 0):
 @pytest.fixture(scope="module")
 def sac_folder(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("rl") / "sac"
-    summary = train(TrainSettings(algo="sac", duration=DURATION, hyperparams=TINY), out, eval_freq=100,
+    summary = train(TrainSettings(algo="sac", duration=DURATION, control_period=0.005, hyperparams=TINY), out, eval_freq=100,
                     eval_episodes=3, checkpoint_freq=150, progress=False)
     assert summary["policy_steps"] == 300
     return out

@@ -43,14 +43,15 @@ td3:
   policy_kwargs: {net_arch: [400, 300]}
 
 ppo:
-  n_timesteps: 5000000
+  # the default psp3-train run: 4-5 minutes alone on 2 cores, 8-11 minutes beside two others (docs/rl.md, "Measured")
+  n_timesteps: 4000000
   n_envs: 128
   normalize: {norm_obs: true, norm_reward: true}
   policy: MlpPolicy
   n_steps: 256
-  batch_size: 4096
-  n_epochs: 5
-  learning_rate: 3.0e-4
+  batch_size: 2048
+  n_epochs: 10
+  learning_rate: 1.0e-3
   gamma: 0.99
   gae_lambda: 0.95
   clip_range: 0.2

@@ -61,7 +61,7 @@ class TrainSettings:
     initial_error: float = 0.0
     model_error: float = 0.0
     payload: float = 0.0
-    control_period: float = 0.005
+    control_period: float = 0.01
     residual: str | None = None
     action_scale: float | None = None
     termination_penalty: float = 100.0
