@@ -11,7 +11,9 @@ with the machine's load average, read before and after it):
   one after the other, then evaluate each policy through the evaluation harness's
   one-episode loop (``evaluate.runner.execute``: the 4 s ellipse at 1 ms, alpha = 0,
   harness seed 0): SAE (m), mean tip error (mm), whether it left the workspace, and the
-  training wall time. With no ``--set``/``--hyperparams`` it is the default ``psp3-train`` run.
+  training wall time (each seed is stored as soon as it is done; ``--resume`` evaluates
+  the seeds an interrupted trial trained without training them again). With no
+  ``--set``/``--hyperparams`` it is the default ``psp3-train`` run.
 - ``baselines``: the zoo's PD, PD with gravity compensation (``pd-g``) and CTC on the
   same episode, at alpha = 0 and 0.25.
 - ``table``: the Markdown table of every trial (for docs/rl.md).
@@ -85,29 +87,44 @@ def harness(controller: str, out: Path, noise: float = 0.0) -> dict:
     return {k: record[k] for k in ("sae", "mean_tip_error_mm", "max_tip_error_mm", "terminated", "steps")}
 
 
+def store_trial(record: dict) -> None:
+    """Put ``record`` in the results, replacing the seeds it has of an earlier record with its label."""
+    data = results()
+    earlier = next((t for t in data["trials"] if t["label"] == record["label"]), None)
+    if earlier is None:
+        data["trials"].append(record)
+    else:
+        seeds = {s["seed"]: s for s in earlier["seeds"]} | {s["seed"]: s for s in record["seeds"]}
+        earlier.update(record, seeds=[seeds[k] for k in sorted(seeds)])
+    RESULTS.write_text(json.dumps(data, indent=1) + "\n")
+
+
 def trial(args) -> None:
     fields = parse_overrides(args.set)
     overrides = parse_overrides(args.hyperparams)
     out = Path(args.out) / args.label
-    seeds = [int(s) for s in args.seeds.split(",")]
-    per_seed = []
-    for seed in seeds:
+    record = {"label": args.label, "note": args.note, "settings": fields, "hyperparams": overrides,
+              "train_settings": TrainSettings(**fields).to_dict(),
+              "resolved": resolve(TrainSettings(**fields).algo, overrides).to_dict(), "seeds": [],
+              "time": time.strftime("%Y-%m-%d %H:%M")}
+    for seed in (int(s) for s in args.seeds.split(",")):
+        folder = out / f"s{seed}"
         settings = TrainSettings(seed=seed, hyperparams=overrides, **fields)
         before = load()
-        summary = train(settings, out / f"s{seed}", force=True, progress=False)
+        if args.resume and (folder / "training.json").is_file():  # trained by an interrupted trial
+            summary = json.loads((folder / "training.json").read_text())
+            before = summary["load_average"]
+        else:
+            summary = train(settings, folder, force=True, progress=False)
         row = {"seed": seed, "wall_time_s": round(summary["wall_time_s"], 1),
                "env_steps_per_s": round(summary["env_steps_per_s"]), "policy_steps": summary["policy_steps"],
-               "load_before": before, "load_after": load(),
-               "final": harness(f"rl:{out / f's{seed}'}", out / "eval"),
-               "best": harness(f"rl:{out / f's{seed}' / 'best'}", out / "eval")}
-        per_seed.append(row)
+               "load_before": before, "load_after": summary["load_average"],
+               "final": harness(f"rl:{folder}", out / "eval"), "best": harness(f"rl:{folder / 'best'}", out / "eval")}
+        record["seeds"].append(row)
+        store_trial(record)
         print(f"{args.label} seed {seed}: {row['wall_time_s']:.0f} s, final {row['final']['mean_tip_error_mm']:.2f} mm "
               f"(SAE {row['final']['sae']:.3f} m{', LEFT THE WORKSPACE' if row['final']['terminated'] else ''}), "
               f"best {row['best']['mean_tip_error_mm']:.2f} mm; load {before} -> {row['load_after']}", flush=True)
-    record = {"label": args.label, "note": args.note, "settings": fields, "hyperparams": overrides,
-              "resolved": resolve(TrainSettings(**fields).algo, overrides).to_dict(), "seeds": per_seed,
-              "time": time.strftime("%Y-%m-%d %H:%M")}
-    store("trials", record)
 
 
 def baselines(args) -> None:
@@ -118,17 +135,34 @@ def baselines(args) -> None:
     store("baselines", {**record, "time": time.strftime("%Y-%m-%d %H:%M"), "load": load()})
 
 
+def configuration(trial: dict) -> str:
+    """The settings that were tuned, as the run used them."""
+    s, h = trial["train_settings"], trial["resolved"]
+    net = h.get("policy_kwargs", {})
+    parts = [s["algo"].upper(), f"{1e3 * s['control_period']:g} ms", f"lr {h['learning_rate']:g}",
+             f"net {'x'.join(map(str, net.get('net_arch', [])))}", f"{h['n_envs']} envs"]
+    if s["algo"] == "ppo":
+        parts += [f"{h['n_epochs']} epochs", f"batch {h['batch_size']}", f"log std {net.get('log_std_init', 0):g}"]
+    else:
+        parts += [f"batch {h['batch_size']}", f"{h['gradient_steps']} gradient steps"]
+    parts.append(f"gamma {h['gamma']:g}")
+    if s["residual"]:
+        parts.append(f"residual {s['residual']}")
+    return ", ".join(parts)
+
+
 def table(args) -> None:
-    print("| trial | settings | per seed: mean tip error mm (SAE m) | left the workspace | wall time s | load |")
-    print("|---|---|---|---|---|---|")
+    print("| trial | configuration | policy steps | per seed: mean tip error mm (SAE m) | left the workspace "
+          "| wall time s | load (1 min) |")
+    print("|---|---|---|---|---|---|---|")
     for t in results()["trials"]:
-        changes = ", ".join(f"{k}={v}" for k, v in {**t["settings"], **t["hyperparams"]}.items()) or "defaults"
-        cells = " / ".join(f"{s['final']['mean_tip_error_mm']:.1f} ({s['final']['sae']:.2f})" for s in t["seeds"])
-        crashed = sum(s["final"]["terminated"] for s in t["seeds"])
-        walls = "-".join(f"{w:.0f}" for w in sorted({min(s['wall_time_s'] for s in t['seeds']),
-                                                      max(s['wall_time_s'] for s in t['seeds'])}))
-        loads = f"{min(s['load_before'][0] for s in t['seeds']):.1f}-{max(s['load_after'][0] for s in t['seeds']):.1f}"
-        print(f"| {t['label']} | {changes} | {cells} | {crashed} of {len(t['seeds'])} | {walls} | {loads} |")
+        seeds = t["seeds"]
+        cells = " / ".join(f"{s['final']['mean_tip_error_mm']:.2f} ({s['final']['sae']:.2f})" for s in seeds)
+        crashed = sum(s["final"]["terminated"] for s in seeds)
+        walls = sorted({round(min(s["wall_time_s"] for s in seeds)), round(max(s["wall_time_s"] for s in seeds))})
+        loads = sorted({min(s["load_before"][0] for s in seeds), max(s["load_after"][0] for s in seeds)})
+        print(f"| {t['label']} | {configuration(t)} | {t['resolved']['n_timesteps'] / 1e6:g} M | {cells} "
+              f"| {crashed} of {len(seeds)} | {'-'.join(map(str, walls))} | {'-'.join(f'{x:.1f}' for x in loads)} |")
 
 
 def main() -> None:
@@ -146,6 +180,7 @@ def main() -> None:
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="TrainSettings fields")
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE")
     p.add_argument("--out", default="results/bench_rl")
+    p.add_argument("--resume", action="store_true", help="evaluate, not retrain, the seeds already trained in --out")
     p.set_defaults(run=trial)
     p = sub.add_parser("baselines")
     p.add_argument("--out", default="results/bench_rl")
