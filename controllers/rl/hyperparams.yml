@@ -2,13 +2,13 @@
 # Override any key from the command line: psp3-train --hyperparams learning_rate=1e-3 batch_size=128
 #
 # Keys handled by psp3-train itself:
-#   n_timesteps   policy steps to train for (one per control period, 5 ms by default)
+#   n_timesteps   policy steps to train for (one per control period, 10 ms by default)
 #   n_envs        copies of the task stepped together (one TrackingVecEnv, one compiled call per 1 ms)
 #   normalize     VecNormalize keyword arguments, true (its defaults) or false (no normalisation)
 #   noise_type    off-policy exploration noise: normal or ornstein-uhlenbeck (TD3); noise_std its std
 # Every other key goes to the algorithm's constructor (policy_kwargs as a mapping).
 # Rewards are normalised for every algorithm: returns range from tens (good tracking) to about
-# 1e5 (an early crash, see TerminationPenalty), too wide for unscaled critic targets.
+# 1e5 (an early crash: the crash penalty of TrackingVecEnv), too wide for unscaled critic targets.
 # Write floats with a dot before the exponent (3.0e-4): YAML reads 3e-4 as a string.
 
 sac:
