@@ -57,23 +57,25 @@ def store(section: str, record: dict) -> None:
 
 
 def throughput(args) -> None:
+    overrides = parse_overrides(args.hyperparams)
     for algo in args.algos.split(","):
         n_envs = args.n_envs or resolve(algo).n_envs
         runs = []
         for _ in range(args.repeats):
             with tempfile.TemporaryDirectory() as out:
-                hp = {"n_timesteps": THROUGHPUT_STEPS[algo], "n_envs": n_envs}
+                hp = {**overrides, "n_timesteps": THROUGHPUT_STEPS[algo], "n_envs": n_envs}
                 before = load()
                 summary = train(TrainSettings(algo=algo, hyperparams=hp), Path(out) / "run", eval_freq=0,
                                 progress=False)
                 runs.append({k: summary[k] for k in ("env_steps_per_s", "policy_steps_per_s", "env_share",
                                                      "train_time_s")} | {"load_before": before, "load_after": load()})
-        record = {"algo": algo, "n_envs": n_envs, "policy_steps": THROUGHPUT_STEPS[algo], "runs": runs,
+        record = {"algo": algo, "n_envs": n_envs, "hyperparams": overrides, "policy_steps": THROUGHPUT_STEPS[algo],
+                  "hold": TrainSettings().hold, "runs": runs,
                   "env_steps_per_s_median": statistics.median(r["env_steps_per_s"] for r in runs),
                   "policy_steps_per_s_median": statistics.median(r["policy_steps_per_s"] for r in runs),
                   "time": time.strftime("%Y-%m-%d %H:%M")}
         store("throughput", record)
-        print(f"{algo} n_envs={n_envs}: {record['env_steps_per_s_median']:.0f} env steps/s, "
+        print(f"{algo} n_envs={n_envs} {args.hyperparams}: {record['env_steps_per_s_median']:.0f} env steps/s, "
               f"{record['policy_steps_per_s_median']:.0f} policy steps/s (median of {args.repeats}; "
               f"env share {statistics.median(r['env_share'] for r in runs):.2f}; "
               f"load {runs[0]['load_before']} -> {runs[-1]['load_after']})", flush=True)
@@ -172,6 +174,7 @@ def main() -> None:
     p.add_argument("--algos", default="ppo,sac,td3")
     p.add_argument("--n-envs", type=int, default=None, help="default: each algorithm's")
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE")
     p.set_defaults(run=throughput)
     p = sub.add_parser("trial")
     p.add_argument("--label", required=True)
