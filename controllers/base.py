@@ -10,6 +10,7 @@ import numpy as np
 from numba import njit
 
 from psp3_gym._kernels import JIT
+from psp3_gym.references import make_reference
 from psp3_gym.simulation import OBS_SIZE
 from psp3_gym.validation import integer, number
 
@@ -128,7 +129,8 @@ class Controller(ABC):
     def fit(self, reference="ellipse", training_noise: float = 0.0, seed: int = 0):
         """Learn from the nominal model on ``reference`` with Eq. 17 training noise of level
         ``training_noise`` in [0, 1] (seeded by ``seed``, an integer >= 0); returns a report or
-        None. A no-op (that checks its arguments) unless ``requires_fit``."""
+        None. A no-op (that checks its arguments, ``reference`` included) unless ``requires_fit``."""
+        make_reference(reference)
         number("training_noise", training_noise, 0.0, 1.0)
         integer("seed", seed)
         return None

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 import json
 import os
 import tempfile
@@ -35,6 +36,7 @@ from controllers.classic import CTCController
 from controllers.fuzzy import IntervalFuzzySystem, pack_systems
 from controllers.rule_learning import SIGMA_PER_SUBDOMAIN, RuleReport, fit_fuzzy_system
 from psp3_gym._rng import Generators
+from psp3_gym.env import PSP3Env
 from psp3_gym.noise import perturb_model
 from psp3_gym.references import HarmonicReference, make_reference
 from psp3_gym.simulation import OBS_SIZE
@@ -43,6 +45,9 @@ from psp3_gym.validation import integer, number
 FILE_FORMAT = "psp3-fuzzy-ctc-1"
 NOT_NOMINAL = ("noise_level", "plant_params", "payload", "model_error")
 """Env arguments a training run may not set: it runs noise-free on the nominal model."""
+TRAINING_ENV_ARGUMENTS = tuple(name for name in inspect.signature(PSP3Env).parameters
+                               if name not in (*NOT_NOMINAL, "reference", "render_mode"))
+"""Env arguments a training run may set (``env_kwargs``)."""
 
 
 def fuzzy_inputs(observation: np.ndarray) -> np.ndarray:
@@ -75,8 +80,6 @@ class _ByValue:
 def _nominal_run(reference: _ByValue, kp: float, kd: float, env_items: tuple, seed: int):
     """Inputs (T, 4) and nominal model rows (T, 21) seen by the CTC on ``reference`` in a
     noise-free loop (read-only, shared by every caller)."""
-    from psp3_gym.env import PSP3Env
-
     env = PSP3Env(noise_level=0.0, reference=reference.reference, **dict(env_items))
     ctc = CTCController(kp, kd)
     obs, info = env.reset(seed=seed)
@@ -95,13 +98,14 @@ def _nominal_run(reference: _ByValue, kp: float, kd: float, env_items: tuple, se
     return X, rows
 
 
-def _references(reference) -> list[HarmonicReference]:
-    """One reference or a non-empty sequence of them, as HarmonicReferences."""
+def _references(reference, name: str = "reference") -> list[HarmonicReference]:
+    """One reference or a non-empty sequence of them, as HarmonicReferences (``name``: the
+    argument's name, for the error)."""
     if isinstance(reference, (str, HarmonicReference)):
         return [make_reference(reference)]
     references = [make_reference(r) for r in reference]
     if not references:
-        raise ValueError("reference must be a reference or a non-empty sequence of references, got an empty one")
+        raise ValueError(f"{name} must be a reference or a non-empty sequence of references, got an empty one")
     return references
 
 
@@ -128,6 +132,9 @@ def record_training_data(reference="ellipse", training_noise: float = 0.0, seed:
     forbidden = sorted(set(env_kwargs) & set(NOT_NOMINAL))
     if forbidden:
         raise ValueError(f"env_kwargs may not set {forbidden}: the training run is noise-free on the nominal model")
+    unknown = sorted(set(env_kwargs) - set(TRAINING_ENV_ARGUMENTS))
+    if unknown:
+        raise ValueError(f"env_kwargs has unknown PSP3Env arguments {unknown}; accepted: {list(TRAINING_ENV_ARGUMENTS)}")
     run_seed = seed if env_kwargs.get("initial_error") else 0
     runs = [_nominal_run(_ByValue(r), kp, kd, tuple(sorted(env_kwargs.items())), run_seed)
             for r in _references(reference)]
@@ -275,7 +282,7 @@ class FuzzyCTC(_FuzzyStep):
         sequence of them, e.g. ``"random-3"``) run after ``reference`` and learned from
         too, for a richer training set; the report says how many rules were reached.
         """
-        extra = [] if excitation is None else _references(excitation)
+        extra = [] if excitation is None else _references(excitation, "excitation")
         ref = make_reference(reference)
         X, Y = record_training_data([ref, *extra], training_noise, seed, self.kp, self.kd, env_kwargs)
         return self.fit_data(X, Y, training_noise, settings={

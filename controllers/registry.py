@@ -10,8 +10,11 @@ only when it is made, and default keyword arguments::
 A name ending in ``":"`` registers a prefix loader: ``make("rl:results/rl/sac")``
 calls the ``"rl:"`` entry point with the rest of the name (``"results/rl/sac"``).
 
-A package registers its controllers for every process (``psp3-eval``'s parallel workers
-included) by declaring them as entry points of the group :data:`ENTRY_POINT_GROUP` in
+A controller registered in a process reaches ``psp3-eval``'s parallel workers with the runs
+that use it (each batch carries its registry entry, see :func:`adopt`; a class or callable
+entry point must then be importable, or picklable by value as ``__main__``'s are). A package
+registers its controllers for every process, the ``psp3-eval`` command included, by declaring
+them as entry points of the group :data:`ENTRY_POINT_GROUP` in
 its ``pyproject.toml``::
 
     [project.entry-points."psp3.controllers"]
@@ -23,6 +26,7 @@ from __future__ import annotations
 import difflib
 import importlib
 import importlib.metadata
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -58,6 +62,10 @@ class ControllerSpec:
         return target
 
 
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*:?")
+"""A registrable name: what a comma-separated ``--controllers`` list and a file name can carry."""
+_ENTRY_POINT = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*")
+"""``package.module:Attribute[.attribute]``."""
 _SPECS: dict[str, ControllerSpec] = {}
 ENTRY_POINT_GROUP = "psp3.controllers"
 """Entry-point group through which installed packages register controllers."""
@@ -67,15 +75,29 @@ def register(name: str, entry_point: str | Callable[..., Controller], **kwargs) 
     """Register ``entry_point`` (``"module:Class"`` or a callable) as ``name``, with default
     constructor arguments ``kwargs``; a name ending in ``":"`` registers a prefix loader
     (called with the rest of the name and no other argument). Registering a name again
-    replaces it."""
-    if not isinstance(name, str) or not name or name.startswith(":"):
-        raise ValueError(f"name must be a non-empty string, got {name!r}")
-    if not (callable(entry_point) or isinstance(entry_point, str)):
-        raise ValueError(f"entry_point must be 'package.module:Attribute' or a callable, got {entry_point!r}")
+    replaces it.
+
+    Raises:
+        ValueError: for a name with characters other than letters, digits, ``.``, ``_``, ``-``
+            (and a final ``:``), or an entry point that is not ``"module:Attribute"`` or a callable.
+    """
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise ValueError(f"name must be letters, digits, '.', '_' and '-' (a prefix loader: ending in ':'), "
+                         f"without ',', '/' or spaces, got {name!r}")
+    if not (callable(entry_point) or (isinstance(entry_point, str) and _ENTRY_POINT.fullmatch(entry_point))):
+        raise ValueError(f"entry_point must be 'package.module:Attribute' (dotted Python names) or a callable, "
+                         f"got {entry_point!r}")
     spec = ControllerSpec(name, entry_point, dict(kwargs))
     if spec.is_prefix and kwargs:
         raise ValueError(f"prefix loader {name!r} takes no default arguments, got {sorted(kwargs)}")
     _SPECS[name] = spec
+
+
+def adopt(registered: ControllerSpec) -> None:
+    """Make ``registered`` this process's entry for its name (a parallel worker receives the
+    registrations of the process that planned its runs this way)."""
+    if _SPECS.get(registered.name) != registered:
+        _SPECS[registered.name] = registered
 
 
 def available() -> list[str]:
