@@ -20,7 +20,7 @@ from pathlib import Path
 from evaluate import sensitivity
 from evaluate.execution import Job
 from evaluate.plan import BUDGET_MS, FUZZY, PAPER_CONTROLLERS, SWEEP_NOISE, TIMING_SEEDS, Settings
-from evaluate.stats import aggregate, interval, performance_by_seed
+from evaluate.stats import aggregate, completed, interval, performance_by_seed
 
 RICH_EXCITATION = "random-3"
 """The path run after the ellipse for a richer fit: 15 of the 16 rules reached, against 8."""
@@ -85,7 +85,7 @@ def _variant(performance: list[dict], methods, noise: float, name: str) -> str:
 def _paired(records: Sequence[dict], a: dict, b: dict) -> dict:
     """Interval of the per-seed difference SAE(a) - SAE(b) between two settings (field filters)."""
     def values(filters):
-        return {r["seed"]: r["sae"] for r in records if r["status"] == "ok" and not r["timing"]
+        return {r["seed"]: r["sae"] for r in completed(records) if not r["timing"]
                 and all(r.get(k) == v for k, v in filters.items())}
     va, vb = values(a), values(b)
     return interval(va[s] - vb[s] for s in sorted(set(va) & set(vb)))

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import controllers
 from evaluate.execution import check_out
-from evaluate.experiments import EXPERIMENTS, default_settings, run
+from evaluate.experiments import EXPERIMENTS, AmbiguousKeys, default_settings, run
 from evaluate.plan import DEFAULT_SEEDS
 from psp3_gym import __version__
 from psp3_gym.references import make_reference
@@ -36,8 +36,10 @@ DESCRIPTIONS = {
 }
 IN_ALL = ("table2", "sweep", "timing", "paths", "surfaces", "mismatch", "claims")
 """The experiments of ``psp3-eval all`` (``sensitivity`` is its own command: a grid of 160 settings)."""
-FIXED_CONTROLLERS = ("surfaces", "sensitivity")
-"""Experiments about the two fuzzy controllers only: no ``--controllers``."""
+FIXED_CONTROLLERS = ("surfaces", "sensitivity", "claims")
+"""Experiments whose controllers are fixed (the two fuzzy ones; the claims' own): no ``--controllers``."""
+FIXED_NOISE = ("claims",)
+"""Experiments whose noise levels are fixed (each claim names its own): no ``--noise``."""
 PLANT_OPTIONS = ("table2", "sweep", "mismatch")
 """Experiments with ``--model-error`` and ``--payload``."""
 CONTROL_PERIOD = 1e-3
@@ -56,8 +58,11 @@ def controller_list(text: str) -> tuple[str, ...]:
     names = _items(text)
     for name in names:
         try:
-            if controllers.spec(name).is_prefix:
+            registered = controllers.spec(name)
+            if registered.is_prefix:
                 controllers.make(name)  # load it now: a bad model file is a bad argument
+            else:
+                registered.load()  # import it now: a missing module is a bad argument
         except Exception as exc:
             raise argparse.ArgumentTypeError(f"cannot use controller {name!r}: {exc}") from None
     return tuple(dict.fromkeys(names))
@@ -155,7 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
                            metavar="NAMES",
                            help=f"comma-separated, from {', '.join(controllers.available())} "
                                 f"(default {_fmt(experiment.controllers)})")
-        if experiment is not None:
+        if experiment is not None and command not in FIXED_NOISE:
             p.add_argument("--noise", type=noise_list, default=experiment.noise, metavar="ALPHAS",
                            help="noise levels alpha in [0, 1] (Eq. 17), comma-separated"
                                 + ("; the first is used" if command == "surfaces" else "")
@@ -177,7 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--reference", type=reference_name, default="ellipse", metavar="NAME",
                        help="ellipse (default), figure-eight, random or random-SEED")
         p.add_argument("--duration", type=duration, default=None, metavar="SECONDS",
-                       help="shorten the reference to this many seconds (quick runs)")
+                       help="shorten the reference to this many seconds, at most its own length (quick runs)")
         p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default results/COMMAND)")
         p.add_argument("--jobs", type=job_count, default=-1, metavar="N",
                        help="parallel batches of runs (joblib n_jobs; default -1: every core, 1: in this process)")
@@ -189,6 +194,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     out = args.out if args.out is not None else Path("results") / args.command
+    own_length = make_reference(args.reference).duration
+    if args.duration is not None and args.duration > own_length:
+        parser.error(f"--duration must not exceed the length of reference {args.reference} ({own_length:g} s): "
+                     f"it shortens the reference, got {args.duration:g}")
     try:
         check_out(out)
     except ValueError as exc:
@@ -199,7 +208,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             common[name] = getattr(args, name)
     names = IN_ALL if args.command == "all" else (args.command,)
     experiments = {name: default_settings(name, **common) for name in names}
-    _results, tally = run(args.command, experiments, out, args.jobs)
+    try:
+        _results, tally = run(args.command, experiments, out, args.jobs)
+    except AmbiguousKeys as exc:
+        parser.error(str(exc))
     total = tally.computed + tally.reused
     print(f"{total} runs: {tally.computed} computed, {tally.reused} reused, {tally.failed} failed; "
           f"report: {out / 'report.md'} (results.json, results.csv beside it)")

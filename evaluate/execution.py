@@ -25,6 +25,7 @@ from joblib._parallel_backends import LokyBackend
 from joblib.parallel import get_active_backend
 from tqdm.auto import tqdm
 
+import controllers
 from evaluate import storage
 from evaluate.runner import RunSpec, execute, execute_batch, file_digest, fingerprint
 
@@ -140,8 +141,9 @@ def execute_jobs(jobs: Sequence[Job], out: Path, n_jobs: int | None = -1, desc: 
     with tqdm(total=len(todo), desc=desc, unit="run", disable=not todo) as bar:
         if n_jobs == 1 or len(planned) <= 1:
             results = (execute_batch(specs, out, trace) for specs, trace in planned)
-        else:
-            results = _parallel(n_jobs)(delayed(execute_batch)(specs, out, trace) for specs, trace in planned)
+        else:  # each batch carries its controller's registration: one registered in this process too
+            results = _parallel(n_jobs)(delayed(execute_batch)(specs, out, trace, controllers.spec(specs[0].controller))
+                                        for specs, trace in planned)
         timing = ([execute(job.spec, out, job.trace)] for job in timed)  # alone, once the batches are done
         for batch in itertools.chain(results, timing):
             for record in batch:

@@ -171,17 +171,29 @@ def _remove_stale_figures(out: Path, figures: set[str]) -> None:
             png.unlink()
 
 
+class AmbiguousKeys(ValueError):
+    """Two different planned runs have the same key (their results would overwrite each other)."""
+
+
 def run(command: str, experiments: dict[str, Settings], out: Path, jobs: int | None = -1) -> tuple[dict, Tally]:
     """Run ``experiments`` (name -> settings) into ``out`` and write ``results.json``,
     ``results.csv``, ``report.md`` and the figures there; returns the results and how the
-    runs were obtained (computed, reused, failed)."""
+    runs were obtained (computed, reused, failed).
+
+    Raises:
+        AmbiguousKeys: before any run, if two different runs would share a key.
+    """
     out = Path(out)
     experiments = {name: dataclasses.replace(settings, seeds=settings.seeds[:EXPERIMENTS[name].max_seeds])
                    for name, settings in experiments.items()}
     plans = {name: EXPERIMENTS[name].plan(settings) for name, settings in experiments.items()}
     merged: dict[str, Job] = {}
     for job in (job for plan in plans.values() for job in plan):
-        merged[job.spec.key] = Job(job.spec, job.trace or merged.get(job.spec.key, job).trace)
+        same_key = merged.get(job.spec.key, job)
+        if same_key.spec != job.spec:
+            raise AmbiguousKeys(f"two different runs would share the key {job.spec.key!r} ({same_key.spec} and "
+                                f"{job.spec}): rename the controller or change the setting")
+        merged[job.spec.key] = Job(job.spec, job.trace or same_key.trace)
     records, tally = execute_jobs(list(merged.values()), out, jobs, desc=command)
     summaries = {name: {"settings": dataclasses.asdict(settings), **EXPERIMENTS[name].summarize(
         settings, [records[job.spec.key] for job in plans[name]], out)} for name, settings in experiments.items()}

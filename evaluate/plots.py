@@ -52,6 +52,14 @@ def plot_paths(path: Path, traces: dict[str, tuple[np.ndarray, np.ndarray]], tit
     return _save(fig, path)
 
 
+def _mark_incomplete(ax, x: np.ndarray, mean: np.ndarray, entries: Sequence[dict]) -> None:
+    """Ring the points of settings whose runs left the workspace (their means are over the completed runs)."""
+    incomplete = np.array([bool(e.get("n_terminated")) for e in entries])
+    if incomplete.any():
+        ax.scatter(x[incomplete], mean[incomplete], s=90, facecolors="none", edgecolors="red", zorder=5,
+                   label="† runs left the workspace")
+
+
 def plot_sweep(path: Path, aggregates: Sequence[dict], performance: Sequence[dict]) -> Path:
     """Fig. 12: (a) SAE (m, log scale) against alpha per controller with 95% intervals,
     (b) Eq. 18 (%) against alpha per rule-learning method with 95% intervals."""
@@ -67,6 +75,7 @@ def plot_sweep(path: Path, aggregates: Sequence[dict], performance: Sequence[dic
         mean, low, high = _band([e["measures"]["sae"] for e in entries])
         ax_sae.errorbar(alpha, mean, yerr=[mean - low, high - mean], marker="o", ms=3, capsize=2,
                         ls="--" if method == "mean" else "-", label=_label(controller, method))
+        _mark_incomplete(ax_sae, alpha, mean, entries)
     ax_sae.set(yscale="log", xlabel="alpha (%)", ylabel="SAE of the tool tip (m)", title="(a) SAE, mean and 95% CI")
     ax_sae.legend(fontsize=8)
     by_method: dict[str, list[dict]] = {}
@@ -121,6 +130,7 @@ def plot_mismatch(path: Path, aggregates: Sequence[dict]) -> Path:
                 mean, low, high = _band([e["measures"]["sae"] for e in entries])
                 ax.errorbar(x, mean, yerr=[mean - low, high - mean], marker="o", ms=3, capsize=2,
                             ls="--" if method == "mean" else "-", label=_label(controller, method))
+                _mark_incomplete(ax, x, mean, entries)
             ax.set(yscale="log", xlabel=unit, ylabel="SAE of the tool tip (m)",
                    title=f"alpha = {noise:g}: SAE against the {'structural error' if col == 0 else 'payload'}")
             ax.legend(fontsize=7)

@@ -25,6 +25,20 @@ def fmt(iv: dict, digits: int = 4) -> str:
     return f"{iv['mean']:.{digits}g} ± {(iv['ci_high'] - iv['ci_low']) / 2:.2g}"
 
 
+def cell(entry: dict, measure: str = "sae", digits: int = 4) -> str:
+    """An aggregate's ``measure`` over its completed runs (:func:`fmt`), marked with the completion
+    count when runs of the setting left the workspace: ``"9.97 † 3/20 completed"``, or
+    ``"† 0/20 completed"`` when none ran to the end (their measures are not ranked)."""
+    if not entry.get("n_terminated"):
+        return fmt(entry["measures"][measure], digits)
+    done = f"† {entry['n_completed']}/{entry['n_ok']} completed"
+    return done if entry["n_completed"] == 0 else f"{fmt(entry['measures'][measure], digits)} {done}"
+
+
+COMPLETION_NOTE = ("† marks a setting whose runs left the workspace: its measures are over the runs that "
+                   "completed the episode only, and the count says how many did.")
+
+
 def _label(entry: dict) -> str:
     """Controller, method and the plant when it is not the nominal one."""
     plant = [f"beta {entry['model_error']:g}" if entry.get("model_error") else "",
@@ -57,14 +71,15 @@ def _table2(exp: dict) -> list[str]:
         for a in noises:
             entry = cells.get((label, a))
             paper = PAPER_TABLE2.get((controller_of[label], a)) if paper_task else None
-            row += [fmt(entry["measures"]["sae"]) if entry else "–", "–" if paper is None else f"{paper:.4f}"]
+            row += [cell(entry) if entry else "–", "–" if paper is None else f"{paper:.4f}"]
         rows.append(row)
     lines = ["## Table 2: SAE of the tool tip", "",
              "Mean ± half-width of the 95% Student-t interval over the seeds; the paper ran each setting once."
-             + ("" if paper_task else " The paper's values are for the full ellipse only: not shown."), ""]
+             + ("" if paper_task else " The paper's values are for the full ellipse only: not shown.")
+             + " " + COMPLETION_NOTE, ""]
     lines += [*_table(header, rows), "", "Other measures (mean ± 95% CI half-width):", ""]
     header = ["controller", "α"] + [name for _, name in _OTHER_MEASURES]
-    rows = [[label, f"{a:g}"] + [fmt(cells[label, a]["measures"][m]) for m, _ in _OTHER_MEASURES]
+    rows = [[label, f"{a:g}"] + [cell(cells[label, a], m) for m, _ in _OTHER_MEASURES]
             for label in labels for a in noises if (label, a) in cells]
     lines += _table(header, rows)
     lines += ["", *_performance(exp["performance"], "Eq. 18 (IT2 vs T1, %) per seed pair")]
@@ -86,14 +101,14 @@ def _mismatch(exp: dict) -> list[str]:
     lines = ["## Structural uncertainty: the plant is not the model", "", "![mismatch](mismatch.png)", "",
              "SAE of the tool tip (m), mean ± 95% CI half-width over the seeds. The controllers are told the "
              "nominal model; the plant's masses and inertias are each drawn within ±β per episode, or it carries "
-             "an unknown payload at the tool tip.", ""]
+             "an unknown payload at the tool tip. " + COMPLETION_NOTE, ""]
     for axis, other, name in (("model_error", "payload", "β"), ("payload", "model_error", "payload (kg)")):
         values = sorted({e[axis] for e in aggregates if e[other] == 0.0})
         labels = list(dict.fromkeys(_label({**e, "model_error": 0, "payload": 0}) for e in aggregates))
         cells = {(_label({**e, "model_error": 0, "payload": 0}), e["noise"], e[axis]): e
                  for e in aggregates if e[other] == 0.0}
         for noise in noises:
-            rows = [[label] + [fmt(cells[label, noise, v]["measures"]["sae"]) if (label, noise, v) in cells else "–"
+            rows = [[label] + [cell(cells[label, noise, v]) if (label, noise, v) in cells else "–"
                                for v in values] for label in labels]
             lines += [f"α = {noise:g}, SAE against {name}:", ""]
             lines += [*_table(["controller"] + [f"{v:g}" for v in values], rows), ""]
@@ -176,7 +191,7 @@ def _sweep(exp: dict) -> list[str]:
         columns.append((f"Eq. 18 {m} (%)", lambda a, m=m: perf.get((m, a))))
     rows = [[f"{a:g}"] + [_cell(get(a)) for _, get in columns] for a in noises]
     lines = ["## Fig. 12: SAE and Eq. 18 against the noise level", "", "![sweep](sweep.png)", ""]
-    lines += [*_table(["α"] + [h for h, _ in columns], rows), "", f"Paper: {PAPER_FIG12}", ""]
+    lines += [*_table(["α"] + [h for h, _ in columns], rows), "", COMPLETION_NOTE, "", f"Paper: {PAPER_FIG12}", ""]
     for m in methods:
         entries = [perf[m, a] for a in noises if (m, a) in perf]
         better = [f"{e['noise']:g}" for e in entries if e["ci_low"] is not None and e["ci_low"] > 0]
@@ -194,7 +209,7 @@ def _cell(entry: dict | None) -> str:
     """An aggregate's SAE or an Eq. 18 entry, formatted; "–" if absent."""
     if entry is None:
         return "–"
-    return fmt(entry["measures"]["sae"]) if "measures" in entry else fmt(entry, 3)
+    return cell(entry) if "measures" in entry else fmt(entry, 3)
 
 
 def _figures(title: str, exp: dict) -> list[str]:
@@ -221,7 +236,8 @@ def _failures(runs: list[dict]) -> list[str]:
         lines += ["## Failed runs", ""] + [f"- `{r['key']}`: {r['error'].strip().splitlines()[-1]}" for r in failed]
         lines.append("")
     if terminated:
-        lines += ["## Runs that left the workspace (measures cover the steps before)", "",
+        lines += ["## Runs that left the workspace (not ranked: the tables give the settings' measures over "
+                  "the runs that completed)", "",
                   ", ".join(f"`{k}`" for k in terminated), ""]
     return lines
 

@@ -37,6 +37,22 @@ from psp3_gym.references import HarmonicReference, make_reference
 from psp3_gym.vector_env import PSP3VectorEnv
 
 
+def exact(value: float) -> str:
+    """``value`` written so that it reads back as the same float (``repr``), without a trailing ``.0``."""
+    text = repr(float(value))
+    return text[:-2] if text.endswith(".0") else text
+
+
+_PLAIN = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789.+-")
+
+
+def safe_name(text: str) -> str:
+    """``text`` as a file-name safe word, losslessly: every character outside ``[A-Za-z0-9.+-]``
+    (``_`` itself too) becomes ``_xx`` per byte of its UTF-8 code, so ``rl:a/b`` (``rl_3aa_2fb``)
+    and ``rl:a_b`` (``rl_3aa_5fb``) stay apart."""
+    return "".join(c if c in _PLAIN else "".join(f"_{b:02x}" for b in c.encode()) for c in text)
+
+
 def _options(options) -> tuple[tuple[str, Any], ...]:
     """Keyword options as a sorted tuple of pairs (hashable, order-free)."""
     return tuple(sorted(dict(options).items()))
@@ -81,20 +97,22 @@ class RunSpec:
     @property
     def reference_tag(self) -> str:
         """Reference name, with ``-d<duration>`` when shortened."""
-        return self.reference if self.duration is None else f"{self.reference}-d{self.duration:g}"
+        return self.reference if self.duration is None else f"{self.reference}-d{exact(self.duration)}"
 
     @property
     def setting_tag(self) -> str:
-        """File-name safe name of everything but the seed and timing."""
-        name = self.controller.replace(":", "-").replace("/", "_")
-        parts = [name] + ([self.method] if self.method else []) + [self.reference_tag, f"a{self.noise:g}"]
+        """File-name safe name of everything but the seed and timing; distinct settings get distinct
+        tags (numbers are written exactly, names escaped losslessly, :func:`safe_name`)."""
+        parts = [safe_name(self.controller)] + ([self.method] if self.method else []) + [
+            self.reference_tag, f"a{exact(self.noise)}"]
         if self.model_error:
-            parts.append(f"b{self.model_error:g}")
+            parts.append(f"b{exact(self.model_error)}")
         if self.payload:
-            parts.append(f"p{self.payload:g}")
+            parts.append(f"p{exact(self.payload)}")
         if self.plant is not None:
-            parts.append("plant" + "x".join(f"{f:.6g}" for f in self.plant))
-        parts += [f"{k}{v:g}" if isinstance(v, float) else f"{k}-{v}" for k, v in self.params + self.fit]
+            parts.append("plant" + "x".join(exact(f) for f in self.plant))
+        parts += [f"{k}{exact(v)}" if isinstance(v, float) else f"{k}-{safe_name(str(v))}"
+                  for k, v in self.params + self.fit]
         return "-".join(parts)
 
     @property
@@ -103,9 +121,18 @@ class RunSpec:
         return f"{self.setting_tag}-s{self.seed}" + ("-timing" if self.timing else "")
 
     def make_reference(self) -> HarmonicReference:
-        """The reference, shortened to ``duration`` if given."""
+        """The reference, shortened to ``duration`` if given.
+
+        Raises:
+            ValueError: if ``duration`` exceeds the reference's own length.
+        """
         reference = make_reference(self.reference)
-        return reference if self.duration is None else dataclasses.replace(reference, duration=self.duration)
+        if self.duration is None:
+            return reference
+        if not 0 < self.duration <= reference.duration:
+            raise ValueError(f"duration must be in (0, {reference.duration:g}] s (the length of reference "
+                             f"{self.reference!r}), got {self.duration!r}")
+        return dataclasses.replace(reference, duration=self.duration)
 
     def env_kwargs(self) -> dict:
         """The env's arguments (the plant included)."""
@@ -138,21 +165,36 @@ def _files_digest(path: Path) -> str:
     return h.hexdigest()[:20]
 
 
-@cache
-def _controller_identity(name: str, kwargs: tuple) -> str:
-    """Digest of what defines a controller before any fit: its config, and for a prefix
-    loader (``rl:PATH``) the files at the path."""
-    ctrl = controllers.make(name, **dict(kwargs))
-    identity = {"config": ctrl.config()}
-    registered = controllers.spec(name)
-    if registered.is_prefix:
-        identity["files"] = _files_digest(Path(name[len(registered.name):]))
-    return _digest(identity)
+def registration(registered: controllers.ControllerSpec) -> dict:
+    """What a registry entry makes a controller from: its name, entry point (``module:attr``, or a
+    callable's module and qualified name) and default keyword arguments."""
+    entry = registered.entry_point
+    if callable(entry):
+        entry = f"{getattr(entry, '__module__', '?')}:{getattr(entry, '__qualname__', repr(entry))}"
+    return {"name": registered.name, "entry_point": entry, "kwargs": registered.kwargs}
+
+
+def _made_config(name: str, kwargs: tuple, registered: str, files: str | None) -> str:
+    """Digest of the config of ``controllers.make(name, **kwargs)`` with its registration
+    (``registered``, JSON) and a prefix loader's files digest."""
+    return _digest({"config": controllers.make(name, **dict(kwargs)).config(), "registration": registered,
+                    "files": files})
+
+
+_memo_made_config = cache(_made_config)
+""":func:`_made_config` memoised: its arguments are all that determines it, unless the entry
+point is a callable (whose behaviour its name does not pin down), which is never memoised."""
 
 
 def controller_identity(spec: RunSpec) -> str:
-    """Digest of the controller of ``spec`` as made (before any fit)."""
-    return _controller_identity(spec.controller, _options(spec.controller_kwargs()))
+    """Digest of the controller of ``spec`` as made (before any fit): its config, its registry
+    entry (entry point and defaults) and, for a prefix loader (``rl:PATH``), the files at the path.
+    Computed anew whenever one of them changes, in every process."""
+    registered = controllers.spec(spec.controller)
+    files = _files_digest(Path(spec.controller[len(registered.name):])) if registered.is_prefix else None
+    entry = json.dumps(registration(registered), sort_keys=True, default=repr)
+    made = _made_config if callable(registered.entry_point) else _memo_made_config
+    return made(spec.controller, _options(spec.controller_kwargs()), entry, files)
 
 
 def fit_settings(spec: RunSpec) -> dict:
@@ -335,12 +377,17 @@ def execute(spec: RunSpec, out: Path, trace: bool = False) -> dict:
     return record
 
 
-def execute_batch(specs: Sequence[RunSpec], out: Path, trace: bool = False) -> list[dict]:
+def execute_batch(specs: Sequence[RunSpec], out: Path, trace: bool = False,
+                  registered: controllers.ControllerSpec | None = None) -> list[dict]:
     """Run the ``specs`` of one setting (they differ only in the seed) as one batched episode
     and return their records, each as :func:`execute` would give it but for the step-time
     measures (None) and ``wall_time_s`` (the batch's), with ``batch_size``. If the batch
-    fails every record has status ``"error"``."""
+    fails every record has status ``"error"``. ``registered``: the registry entry of the
+    specs' controller as the caller has it, registered here first if this process (a parallel
+    worker) lacks it or has another."""
     out = Path(out)
+    if registered is not None:
+        controllers.registry.adopt(registered)
     settings = {dataclasses.replace(s, seed=0) for s in specs}
     if len(settings) != 1 or any(s.timing for s in specs):
         raise ValueError("a batch holds the seeds of one setting, without timing runs")

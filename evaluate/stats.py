@@ -41,22 +41,31 @@ def _setting(record: dict) -> tuple:
 
 def aggregate(records: Sequence[dict]) -> list[dict]:
     """One entry per setting (:data:`GROUP_FIELDS`) of ``records``, in order of first
-    appearance: the setting, its run count, the successful (``status == "ok"``) and
-    terminated runs and the failed run keys, and the :func:`interval` of every measure
-    of :data:`MEASURES` over the successful runs (None values skipped)."""
+    appearance: the setting, its run count, the successful (``status == "ok"``) runs, those of
+    them that left the workspace (``n_terminated``) and that ran to the end (``n_completed``),
+    ``completion`` (``n_completed / n_ok``; None without a successful run), the failed run keys,
+    and the :func:`interval` of every measure of :data:`MEASURES` over the *completed* runs only
+    (None values skipped): a terminated run's SAE covers fewer steps and is not ranked with them."""
     groups: dict[tuple, list[dict]] = {}
     for record in records:
         groups.setdefault(_setting(record), []).append(record)
     out = []
     for runs in groups.values():
         ok = [r for r in runs if r["status"] == "ok"]
+        done = completed(ok)
         out.append({
             **{f: runs[0].get(f) for f in GROUP_FIELDS},
-            "n_runs": len(runs), "n_ok": len(ok), "n_terminated": sum(bool(r["terminated"]) for r in ok),
+            "n_runs": len(runs), "n_ok": len(ok), "n_terminated": len(ok) - len(done), "n_completed": len(done),
+            "completion": len(done) / len(ok) if ok else None,
             "failed": [r["key"] for r in runs if r["status"] != "ok"],
-            "measures": {m: interval(r[m] for r in ok if r[m] is not None) for m in MEASURES},
+            "measures": {m: interval(r[m] for r in done if r[m] is not None) for m in MEASURES},
         })
     return out
+
+
+def completed(records: Iterable[dict]) -> list[dict]:
+    """The successful runs of ``records`` that ran to the end of their episode (did not terminate)."""
+    return [r for r in records if r["status"] == "ok" and not r["terminated"]]
 
 
 def pair_setting(record: dict) -> tuple:
@@ -66,10 +75,10 @@ def pair_setting(record: dict) -> tuple:
 
 def performance_by_seed(records: Sequence[dict], t1: str = "t1-fctc", t2: str = "it2-fctc",
                         pair: Callable[[dict], tuple] = pair_setting) -> list[dict]:
-    """Eq. 18 of ``t2`` vs ``t1`` per setting: computed for every seed both ran successfully
+    """Eq. 18 of ``t2`` vs ``t1`` per setting: computed for every seed both completed
     in settings with the same ``pair(record)``, then summarised with :func:`interval` (%).
     Each entry has the IT2 run's setting fields, ``seeds``, ``values`` and the interval."""
-    ok = [r for r in records if r["status"] == "ok" and not r["timing"]]
+    ok = [r for r in completed(records) if not r["timing"]]
     t1_sae = {(pair(r), r["seed"]): r["sae"] for r in ok if r["controller"] == t1}
     groups: dict[tuple, tuple[dict, list[tuple[int, float]]]] = {}
     for r in ok:

@@ -28,9 +28,10 @@ import numpy as np
 
 from evaluate.measures import MEASURES
 
-CSV_COLUMNS = ("key", "controller", "method", "noise", "seed", "reference", "duration", "timing", "status",
-               "steps", "terminated", *MEASURES, "wall_time_s", "error")
-"""Columns of ``results.csv``: the run's setting, status and measures (units in :data:`MEASURES`)."""
+CSV_COLUMNS = ("key", "controller", "method", "noise", "seed", "reference", "duration", "timing", "model_error",
+               "payload", "plant", "params", "fit", "status", "steps", "terminated", *MEASURES, "wall_time_s", "error")
+"""Columns of ``results.csv``: the run's setting (``plant``, ``params`` and ``fit`` as JSON), status
+and measures (units in :data:`MEASURES`)."""
 
 
 def write_atomic(path: Path, write: Callable[[IO[bytes]], None]) -> Path:
@@ -121,6 +122,9 @@ def write_csv(path: Path, records: Sequence[dict]) -> Path:
     writer.writeheader()
     for record in records:
         row = {k: "" if record.get(k) is None else record[k] for k in CSV_COLUMNS}
+        for k in ("plant", "params", "fit"):
+            if row[k] != "":
+                row[k] = json.dumps(_plain(row[k]), sort_keys=True)
         row["error"] = row["error"].strip().splitlines()[-1] if row["error"] else ""
         writer.writerow(row)
     return write_text(path, buf.getvalue())

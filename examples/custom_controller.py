@@ -6,9 +6,10 @@ of ``pd-g``, which re-evaluates G every step).
 
     python examples/custom_controller.py [--out results/example] [--seeds 3] [--duration 1]
 
-Registering in this process is enough when the runs stay in it (``--jobs 1``); to use a
-controller from ``psp3-eval`` itself or from parallel workers, declare it as an entry point
-of the ``psp3.controllers`` group in your package (see ``controllers.registry``).
+Registering in this process is enough for ``main([...])`` here, parallel workers included (the
+runs carry the registration); to use a controller from the ``psp3-eval`` command itself,
+declare it as an entry point of the ``psp3.controllers`` group in your package (see
+``controllers.registry``).
 """
 
 from __future__ import annotations

@@ -284,12 +284,10 @@ def test_a_retrained_rl_model_is_a_new_run(tmp_path, monkeypatch):
     try:
         spec = RunSpec.make(f"test-file:{folder}", None, 0.0, 0, duration=SHORT)
         first = runner.fingerprint(spec)
-        (folder / "weights.bin").write_bytes(b"second")
-        runner._controller_identity.cache_clear()
+        (folder / "weights.bin").write_bytes(b"second")  # retrained in the same process: no cache to clear
         assert runner.fingerprint(spec) != first
     finally:
         controllers.registry._SPECS.pop("test-file:")
-        runner._controller_identity.cache_clear()
 
 
 # ---------------------------------------------------------------------------- resume
