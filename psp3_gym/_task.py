@@ -1,46 +1,53 @@
 """The compiled step of the tracking task: one call advances (or restarts) every copy and
 writes its observation, reward terms, episode end and the noisy nominal model.
 
-Layouts (per copy ``k``; see :mod:`psp3_gym._kernels` for ``geometry``, ``bodies`` and ``limits``):
+The step takes its inputs grouped in a few structures, built once by
+:class:`psp3_gym.simulation.BatchSimulation` and passed as plain tuples (numba dispatches
+those faster than named tuples); the kernel names them on entry. Per copy ``k``:
 
-- ``state`` (N, 6): ``q`` (m), ``dq`` (m/s) of the plant;
-- ``plant_model`` (N, 21): the plant's exact ``M`` (row-major, kg), ``C`` (row-major,
-  kg/s) and ``G`` (N) at ``state``, reused as the first RK4 stage of the next step;
-- ``tip`` (N, 3): the plant's tool tip, m; ``step_index`` (N,): control steps taken;
-- ``reference`` (T + 1, 12): per control step the reference tip (m), ``q_ref`` (m),
-  ``dq_ref`` (m/s) and ``ddq_ref`` (m/s^2);
-- ``task`` (4,): control period ``dt`` (s), force limit (N), force-penalty weight and
-  the Eq. 17 noise level ``alpha``;
-- ``generators`` (N, 2): the ``(next_double, state)`` addresses of each copy's NumPy
-  generator (:class:`psp3_gym._rng.Generators`). With ``alpha > 0`` every copy that
-  observes draws ``u`` in [0, 1) per model element, in order, and the controllers' model
-  is ``m (1 + alpha (2 u - 1))`` (Eq. 17): the draws and values of
-  :func:`psp3_gym.noise.perturb_model` with that generator.
-
-Outputs: ``obs`` (N, 15) (layout of :data:`psp3_gym.simulation.OBS_SIZE`), ``model``
-(N, 21) the noisy nominal model at the observed state, ``tau`` (N, 3) the applied forces
-(N), ``rewards`` (N, 3) ``[reward, reward_tip, reward_force]``, ``tip_error`` (N,) (m)
-and ``ended`` (N, 2) ``[terminated, truncated]``. Only the rows of copies that moved or
-restarted are written.
+- :class:`Plant`: ``geometry``, ``bodies`` (N, 7), ``limits`` (layouts of
+  :mod:`psp3_gym._kernels`) and ``friction`` (N or 1, 11) (:data:`psp3_gym._kernels.FRICTION_SIZE`);
+- :class:`Nominal`: the controllers' model, ``geometry``, ``body`` (1, 7), and ``differs``
+  (1,) bool: whether some plant differs from it (else the plant's own model is reused);
+- :class:`Task`: ``settings`` (5,) ``[dt (s), force limit (N), force-penalty weight, Eq. 17
+  alpha, RK4 substeps]``; ``paths`` (R, T_max + 1, 12): per path and control step the
+  reference tip (m), ``q_ref`` (m), ``dq_ref`` (m/s) and ``ddq_ref`` (m/s^2); copy ``k``
+  follows ``paths[path_index[k]]`` for ``path_steps[k]`` steps;
+- :class:`Carried`: ``state`` (N, 6) the true ``q`` (m), ``dq`` (m/s); ``plant_model``
+  (N, 21) the plant's exact ``M, C, G`` at ``state`` (:data:`MODEL_SIZE`), reused as the
+  first RK4 stage of the next step; ``tip`` (N, 3) the plant's tool tip (m);
+  ``step_index`` (N,); ``starts`` (N, 6) the state a restarting copy is put on;
+- ``effects`` and :class:`psp3_gym._effects.EffectState`, ``streams`` (N, 4, 2): the
+  realism effects and every copy's random streams (:mod:`psp3_gym._effects`). With
+  ``alpha > 0`` every copy that observes draws ``u`` in [0, 1) per model element from stream
+  0, in order, and the controllers' model is ``m (1 + alpha (2 u - 1))`` (Eq. 17): the draws
+  and values of :func:`psp3_gym.noise.perturb_model` with that generator;
+- :class:`Outputs`: ``obs`` (N, 15) (layout of :data:`psp3_gym.simulation.OBS_SIZE`),
+  ``model`` (N, 21) the noisy nominal model at the observed state, ``tau`` (N, 3) the applied
+  actuator forces (N), ``rewards`` (N, 3) ``[reward, reward_tip, reward_force]``,
+  ``tip_error`` (N,) (m) and ``ended`` (N, 2) ``[terminated, truncated]``. Only the rows of
+  copies that moved or restarted are written.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
+from psp3_gym._effects import EffectState, actuate, effects_of, measure, restart_effects, tip_force
 from psp3_gym._kernels import (
     JIT,
+    add,
     body_of,
     finite,
+    friction_of,
     geometry_of,
-    in_workspace,
-    integrate,
     limits_of,
     model,
-    mv,
-    solve3,
-    sub,
+    step_state,
+    tip_force_map,
     tool_tip,
     vec,
 )
@@ -48,6 +55,61 @@ from psp3_gym._rng import next_double
 
 MODEL_SIZE = 21
 """Elements of ``M`` (9, row-major), ``C`` (9, row-major) and ``G`` (3), in that order."""
+
+
+class Plant(NamedTuple):
+    """What is integrated (layouts in the module docstring)."""
+
+    geometry: np.ndarray
+    bodies: np.ndarray
+    limits: np.ndarray
+    friction: np.ndarray
+
+
+class Nominal(NamedTuple):
+    """The model the controllers are told."""
+
+    geometry: np.ndarray
+    body: np.ndarray
+    differs: np.ndarray
+
+
+class Task(NamedTuple):
+    """Task settings and the reference paths of the copies."""
+
+    settings: np.ndarray
+    paths: np.ndarray
+    path_index: np.ndarray
+    path_steps: np.ndarray
+
+
+class Carried(NamedTuple):
+    """The true state carried from step to step."""
+
+    state: np.ndarray
+    plant_model: np.ndarray
+    tip: np.ndarray
+    step_index: np.ndarray
+    starts: np.ndarray
+
+
+class Outputs(NamedTuple):
+    """What every step writes for the copies that moved or restarted."""
+
+    obs: np.ndarray
+    model: np.ndarray
+    tau: np.ndarray
+    rewards: np.ndarray
+    tip_error: np.ndarray
+    ended: np.ndarray
+
+
+class Settings(NamedTuple):
+    dt: float
+    force_limit: float
+    force_penalty: float
+    alpha: float
+    substeps: int
 
 
 @njit(**JIT)
@@ -68,95 +130,108 @@ def _model_rows(m):
 
 
 @njit(**JIT)
-def _restart(k, start, state, plant_model, tip, step_index, geo, body):
-    q, dq = vec(start[0:3]), vec(start[3:6])
+def _restart(k, c, geo, body):
+    q, dq = vec(c.starts[k, 0:3]), vec(c.starts[k, 3:6])
     M, C, G, P, R, _, _ = model(q, dq, geo, body)
-    _store_model(plant_model[k], M, C, G)
+    _store_model(c.plant_model[k], M, C, G)
     t = tool_tip(P, R, geo)
     for i in range(3):
-        state[k, i], state[k, 3 + i], tip[k, i] = q[i], dq[i], t[i]
-    step_index[k] = 0
+        c.state[k, i], c.state[k, 3 + i], c.tip[k, i] = q[i], dq[i], t[i]
+    c.step_index[k] = 0
 
 
 @njit(**JIT)
-def _move(k, action, state, plant_model, tip, step_index, geo, body, lim, dt, substeps, force_limit, tau_out):
-    """Integrate copy ``k`` over one control period; returns whether the new state is in the workspace."""
+def _move(k, action, c, geo, body, fr, lim, st, eff, eff_state, streams, tau_out):
+    """Integrate copy ``k`` over one control period; returns whether the new state is in the
+    workspace and the force term ``sum((command / force_limit)^2)`` of the clipped command."""
+    command = [0.0, 0.0, 0.0]
+    force = 0.0
     for i in range(3):
         a = action[i] if np.isfinite(action[i]) else 0.0
-        tau_out[i] = min(max(a, -force_limit), force_limit)
-    tau = vec(tau_out)
-    q, dq = vec(state[k, 0:3]), vec(state[k, 3:6])
-    M0, C0, G0 = _model_rows(plant_model[k])
-    ddq0 = solve3(M0, sub(sub(tau, mv(C0, dq)), G0))
-    q, dq = integrate(q, dq, tau, ddq0, dt, substeps, geo, body)
-    M, C, G, P, R, rho, cosines = model(q, dq, geo, body)
-    ok = (in_workspace(q, rho, cosines, lim) and finite(dq) and finite(M[0]) and finite(M[1]) and finite(M[2])
-          and finite(C[0]) and finite(C[1]) and finite(C[2]) and finite(G))
+        command[i] = min(max(a, -st.force_limit), st.force_limit)
+        force += (command[i] / st.force_limit) ** 2
+    tau = (command[0], command[1], command[2])
+    step = c.step_index[k]
+    if eff.action_delay > 0 or eff.lag > 0.0 or eff.force_noise > 0.0:
+        tau = actuate(k, tau, step, eff, eff_state, streams)
+    for i in range(3):
+        tau_out[i] = tau[i]
+    q, dq = vec(c.state[k, 0:3]), vec(c.state[k, 3:6])
+    if eff.tip_kind != 0:
+        tau = add(tau, tip_force_map(q, tip_force(k, step * st.dt, eff, eff_state, streams), geo))
+    M0, C0, G0 = _model_rows(c.plant_model[k])
+    q, dq, M, C, G, P, R, ok = step_state(q, dq, tau, M0, C0, G0, st.dt, st.substeps, geo, body, lim, fr)
     if finite(q) and finite(dq) and finite(M[0]) and finite(M[1]) and finite(M[2]) and finite(C[0]) \
             and finite(C[1]) and finite(C[2]):  # a non-finite state is not taken: the last finite one stays
-        _store_model(plant_model[k], M, C, G)
+        _store_model(c.plant_model[k], M, C, G)
         t = tool_tip(P, R, geo)
         for i in range(3):
-            state[k, i], state[k, 3 + i], tip[k, i] = q[i], dq[i], t[i]
-    step_index[k] += 1
-    return ok
+            c.state[k, i], c.state[k, 3 + i], c.tip[k, i] = q[i], dq[i], t[i]
+    c.step_index[k] += 1
+    return ok, force
 
 
 @njit(**JIT)
-def advance(state, plant_model, tip, step_index, actions, active, restart, starts,
-            plant_geometry, bodies, limits, nominal_geometry, nominal_body, mismatch,
-            reference, task, substeps, generators, obs, model_out, tau, rewards, tip_error, ended):
+def advance(actions, active, restart, plant, nominal, task, effects, carried, effect_state, streams, outputs):
     """One control period of every copy (layouts in the module docstring).
 
     Copies with ``restart[k]`` are put on ``starts[k]`` (q, dq) at step 0; copies with
     ``active[k]`` (and not restarting) integrate ``actions[k]`` (N; non-finite entries
-    become 0, then clipped to the force limit) over ``dt`` with ``substeps`` RK4 steps
-    on their own plant (``bodies[k]``, ``plant_geometry``, terminated outside
-    ``limits``). Then each of them observes: its state and the reference at its step,
-    the tip error, the reward terms and the nominal model (``nominal_geometry``,
-    ``nominal_body``; the plant's own model when ``mismatch`` is False) with Eq. 17 noise.
+    become 0, then clipped to the force limit, then through the actuator effects) over
+    ``dt`` with ``substeps`` RK4 steps on their own plant (``bodies[k]``, ``friction[k]``,
+    terminated outside ``limits``, truncated after ``path_steps[k]`` steps). Then each of
+    them observes: its measured state and its path at its step, the tip error, the reward
+    terms and the nominal model at the observed state (the plant's own model when no plant
+    differs and the observation is exact) with Eq. 17 noise.
     """
-    geo, lim = geometry_of(plant_geometry), limits_of(limits)
-    nominal_geo, nominal = geometry_of(nominal_geometry), body_of(nominal_body, 0)
-    dt, force_limit, force_penalty, alpha = task[0], task[1], task[2], task[3]
-    max_steps = reference.shape[0] - 1
-    for k in range(state.shape[0]):
-        body = body_of(bodies, k)
+    pl, nom = Plant(*plant), Nominal(*nominal)
+    tk, c, out = Task(*task), Carried(*carried), Outputs(*outputs)
+    eff_state = EffectState(*effect_state)
+    geo, lim = geometry_of(pl.geometry), limits_of(pl.limits)
+    nominal_geo, nominal = geometry_of(nom.geometry), body_of(nom.body, 0)
+    s_ = tk.settings
+    st = Settings(s_[0], s_[1], s_[2], s_[3], int(s_[4]))
+    eff = effects_of(effects)
+    differs = nom.differs[0] or eff.sensing
+    for k in range(c.state.shape[0]):
+        body = body_of(pl.bodies, k)
         if restart[k]:
-            _restart(k, starts[k], state, plant_model, tip, step_index, geo, body)
+            _restart(k, c, geo, body)
+            restart_effects(k, eff, eff_state, streams)
             for i in range(3):
-                tau[k, i] = 0.0
-                rewards[k, i] = 0.0
-            ended[k, 0] = ended[k, 1] = False
+                out.tau[k, i] = 0.0
+                out.rewards[k, i] = 0.0
+            out.ended[k, 0] = out.ended[k, 1] = False
         elif active[k]:
-            ok = _move(k, actions[k], state, plant_model, tip, step_index, geo, body, lim, dt, substeps,
-                       force_limit, tau[k])
-            ended[k, 0] = not ok
-            ended[k, 1] = ok and step_index[k] >= max_steps
+            ok, force = _move(k, actions[k], c, geo, body, friction_of(pl.friction, k, eff.friction), lim, st, eff,
+                              eff_state, streams, out.tau[k])
+            out.ended[k, 0] = not ok
+            out.ended[k, 1] = ok and c.step_index[k] >= tk.path_steps[k]
         else:
             continue
-        s = step_index[k]
-        ref = reference[s]
-        e0, e1, e2 = tip[k, 0] - ref[0], tip[k, 1] - ref[1], tip[k, 2] - ref[2]
-        tip_error[k] = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        s = c.step_index[k]
+        ref = tk.paths[tk.path_index[k], s]
+        e0, e1, e2 = c.tip[k, 0] - ref[0], c.tip[k, 1] - ref[1], c.tip[k, 2] - ref[2]
+        out.tip_error[k] = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
         if not restart[k]:
-            force = 0.0
-            for i in range(3):
-                force += (tau[k, i] / force_limit) ** 2
-            rewards[k, 1] = -tip_error[k] / 1e-3
-            rewards[k, 2] = -force_penalty * force
-            rewards[k, 0] = rewards[k, 1] + rewards[k, 2]
-        for i in range(6):
-            obs[k, i] = state[k, i]
-        for i in range(9):
-            obs[k, 6 + i] = ref[3 + i]
-        if mismatch:
-            M, C, G, _, _, _, _ = model(vec(state[k, 0:3]), vec(state[k, 3:6]), nominal_geo, nominal)
-            _store_model(model_out[k], M, C, G)
+            out.rewards[k, 1] = -out.tip_error[k] / 1e-3
+            out.rewards[k, 2] = -st.force_penalty * force
+            out.rewards[k, 0] = out.rewards[k, 1] + out.rewards[k, 2]
+        obs = out.obs[k]
+        if eff.sensing:
+            measure(k, vec(c.state[k, 0:3]), vec(c.state[k, 3:6]), s, restart[k], st.dt, eff, eff_state, streams, obs)
         else:
-            model_out[k, :] = plant_model[k, :]
-        if alpha != 0.0:
-            function, rng_state = generators[k, 0], generators[k, 1]
+            for i in range(6):
+                obs[i] = c.state[k, i]
+        for i in range(9):
+            obs[6 + i] = ref[3 + i]
+        if differs:
+            M, C, G, _, _, _, _ = model(vec(obs[0:3]), vec(obs[3:6]), nominal_geo, nominal)
+            _store_model(out.model[k], M, C, G)
+        else:
+            out.model[k, :] = c.plant_model[k, :]
+        if st.alpha != 0.0:
+            function, rng_state = streams[k, 0, 0], streams[k, 0, 1]
             for j in range(21):
                 u = next_double(function, rng_state)
-                model_out[k, j] = model_out[k, j] * (1.0 + alpha * (2.0 * u - 1.0))
+                out.model[k, j] = out.model[k, j] * (1.0 + st.alpha * (2.0 * u - 1.0))

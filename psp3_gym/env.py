@@ -9,9 +9,11 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
+from psp3_gym.config import EnvConfig
 from psp3_gym.params import RobotParams
+from psp3_gym.realism import Realism
 from psp3_gym.references import HarmonicReference
-from psp3_gym.simulation import OBS_SIZE, BatchSimulation, check_actions
+from psp3_gym.simulation import OBS_SIZE, BatchSimulation, check_actions, reference_info
 
 
 class PSP3Env(gym.Env):
@@ -49,7 +51,10 @@ class PSP3Env(gym.Env):
     ``time`` (s); ``plant``: the plant in force this episode (entries of
     :data:`psp3_gym.simulation.PLANT_KEYS`; for analysis, never for a controller); after a
     step also ``tau`` (applied forces, N) and the reward terms ``reward_tip`` and
-    ``reward_force``.
+    ``reward_force``. ``true_state``: the plant's true ``(q, dq)`` (6,) (m, m/s), which the
+    observation shows only when no sensor effect of ``realism`` is on (for analysis, never for a
+    controller). At reset, ``reference``: the fields of this episode's :class:`HarmonicReference`
+    (``HarmonicReference(**info["reference"])`` replays the path).
 
     ## Rewards
     ``reward = reward_tip + reward_force`` with ``reward_tip = -tip_error / 1 mm`` and
@@ -68,7 +73,8 @@ class PSP3Env(gym.Env):
     ## Arguments
     - ``noise_level``: alpha of Eq. 17, in [0, 1] (default 0).
     - ``reference``: ``"ellipse"`` (default, the paper's), ``"figure-eight"``,
-      ``"random"``/``"random-SEED"`` or a :class:`HarmonicReference`.
+      ``"random"``/``"random-SEED"``, a :class:`HarmonicReference`, or a path distribution (any
+      object with ``draw(rng) -> HarmonicReference``): then every reset draws a new path.
     - ``dt``: control period in s, in (0, 0.1] (default 1e-3); must divide the reference duration.
     - ``force_limit``: actuator force bound in N, in (0, 1e6] (default 500).
     - ``substeps``: RK4 steps per control period, in [1, 1000] (default 1).
@@ -79,6 +85,8 @@ class PSP3Env(gym.Env):
     - ``payload``: a point mass at the plant's tool tip unknown to the model, kg, in [0, 1000] (default 0).
     - ``model_error``: relative structural error ``beta`` in [0, 0.5] (default 0): at every
       reset each mass and inertia of the plant is drawn as ``value (1 + beta r)``, ``r ~ U[-1, 1]``.
+    - ``realism``: friction, sensor, actuator and tip-force effects, a :class:`psp3_gym.Realism`
+      or a preset ``"none"`` (default), ``"mild"``, ``"harsh"`` (``docs/design.md``, "Realism").
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
     """
 
@@ -88,13 +96,13 @@ class PSP3Env(gym.Env):
                  dt: float = 1e-3, force_limit: float = 500.0, substeps: int = 1, force_penalty: float = 0.01,
                  initial_error: float = 0.0, robot_params: RobotParams | None = None,
                  plant_params: RobotParams | None = None, payload: float = 0.0, model_error: float = 0.0,
-                 render_mode: str | None = None):
+                 realism: str | Realism | None = None, render_mode: str | None = None):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        self.sim = BatchSimulation(1, noise_level=noise_level, reference=reference, dt=dt, force_limit=force_limit,
-                                   substeps=substeps, force_penalty=force_penalty, initial_error=initial_error,
-                                   robot_params=robot_params, plant_params=plant_params, payload=payload,
-                                   model_error=model_error)
+        self.sim = BatchSimulation(1, EnvConfig(
+            noise_level=noise_level, reference=reference, dt=dt, force_limit=force_limit, substeps=substeps,
+            force_penalty=force_penalty, initial_error=initial_error, robot_params=robot_params,
+            plant_params=plant_params, payload=payload, model_error=model_error, realism=realism))
         self.robot = self.sim.robot
         """The nominal model (what the controllers are told)."""
         self.render_mode = render_mode
@@ -113,8 +121,8 @@ class PSP3Env(gym.Env):
         m = sim.model[0].copy()
         step = sim.step_index[0]
         return {"model": {"M": m[0:9].reshape(3, 3), "C": m[9:18].reshape(3, 3), "G": m[18:21]},
-                "tip": sim.tip[0].copy(), "tip_ref": sim.trajectory.tip[step].copy(),
-                "tip_error": float(sim.tip_error[0]), "time": float(sim.trajectory.t[step]), "plant": dict(self._plant)}
+                "tip": sim.tip[0].copy(), "tip_ref": sim.tip_ref(0), "tip_error": float(sim.tip_error[0]),
+                "time": float(step * sim.config.dt), "plant": dict(self._plant), "true_state": sim.state[0].copy()}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -124,7 +132,10 @@ class PSP3Env(gym.Env):
         self._ended = False
         if self._renderer is not None:
             self._renderer.clear_trace()
-        return self.sim.obs[0].copy(), self._info()
+            self._renderer.reference_tip = self.sim.trajectory.tip  # this episode's path
+        info = self._info()
+        info["reference"] = reference_info(self.sim.reference)
+        return self.sim.obs[0].copy(), info
 
     def step(self, action):
         if self._ended:

@@ -8,15 +8,20 @@ Two robots take part (``docs/design.md``, "Structural uncertainty"):
 - the **nominal model** (``robot_params``): what every controller is told. The
   references are computed with it, and ``info["model"]`` is its ``M, C, G`` at the
   observed state with Eq. 17 noise;
-- the **plant** (``plant_params``, ``payload``, ``model_error``): what is integrated. By
-  default it is the nominal model. With ``model_error = beta > 0`` each episode draws
-  its own plant: each of the masses and inertias in :data:`UNCERTAIN_FIELDS` is the
-  plant's value times ``1 + beta r``, ``r ~ U[-1, 1]``. ``info["plant"]`` reports it
-  (for analysis; a controller must not use it).
+- the **plant** (``plant_params``, ``payload``, ``model_error``, the friction of
+  ``realism``): what is integrated. By default it is the nominal model. With
+  ``model_error = beta > 0`` each episode draws its own plant: each of the masses and
+  inertias in :data:`UNCERTAIN_FIELDS` is the plant's value times ``1 + beta r``,
+  ``r ~ U[-1, 1]``. ``info["plant"]`` reports it (for analysis; a controller must not use it).
 
-Randomness comes from one generator per copy, in this order: at a reset the plant draw
-(5 values, if ``beta > 0``), then the initial joint error (3, if ``initial_error > 0``);
-at every reset and step the Eq. 17 draw (21, if ``noise_level > 0``). A copy seeded
+The reference is one fixed path, or a path distribution (an object with
+``draw(rng) -> HarmonicReference``): then every copy draws its own path at every reset.
+
+Randomness comes from one generator per copy (the env's ``np_random``), in this order: at
+a reset the plant draw (5 values, if ``beta > 0``), then the initial joint error (3, if
+``initial_error > 0``); at every reset and step the Eq. 17 draw (21, if ``noise_level > 0``).
+Drawn paths and the realism effects draw from streams of their own spawned from that
+generator's seed (:mod:`psp3_gym._rng`), so they change none of these draws. A copy seeded
 ``s`` therefore replays a single env seeded ``s`` bit for bit.
 """
 
@@ -27,74 +32,130 @@ from collections.abc import Sequence
 import numpy as np
 
 from psp3_gym import _task
-from psp3_gym._rng import Generators
+from psp3_gym._effects import effect_state
+from psp3_gym._rng import Streams
+from psp3_gym.config import EnvConfig
 from psp3_gym.params import UNCERTAIN_FIELDS, RobotParams
-from psp3_gym.references import HarmonicReference, make_reference
+from psp3_gym.references import HarmonicReference, JointTrajectory, make_reference
 from psp3_gym.robot import PSP3Robot, pack_body
-from psp3_gym.validation import integer, number
+from psp3_gym.validation import integer
 
 OBS_SIZE = 15
 """Observation layout: ``q[0:3], dq[3:6], q_ref[6:9], dq_ref[9:12], ddq_ref[12:15]``."""
 
 PLANT_KEYS = ("block_mass", "sjoint_part_mass", "star_mass", "sjoint_inertia", "star_inertia", "payload", "factors")
 """Entries of ``info["plant"]``: the plant's masses (kg) and inertias (kg m^2), its tool-tip
-payload (kg) and the factors ``1 + beta r`` of :data:`UNCERTAIN_FIELDS` drawn for the episode."""
+payload (kg) and the factors ``1 + beta r`` of :data:`UNCERTAIN_FIELDS` drawn for the episode
+(and ``friction``, the 9 friction values of the episode, when friction is on)."""
+
+REFERENCE_KEYS = ("name", "centre", "amplitudes", "frequencies", "phases", "duration")
+"""Entries of ``info["reference"]``: the fields of the copy's :class:`HarmonicReference`."""
+
+
+def reference_info(reference: HarmonicReference) -> dict:
+    """``info["reference"]`` of a path: its fields (array copies); ``HarmonicReference(**info)`` rebuilds it."""
+    return {key: np.array(value) if isinstance(value, np.ndarray) else value
+            for key, value in ((key, getattr(reference, key)) for key in REFERENCE_KEYS)}
 
 
 class BatchSimulation:
-    """``num_envs`` independent episodes of the PSP3 task (arguments as in :class:`PSP3Env`)."""
+    """``num_envs`` independent episodes of the PSP3 task.
 
-    def __init__(self, num_envs: int = 1, *, noise_level: float = 0.0,
-                 reference: str | HarmonicReference = "ellipse", dt: float = 1e-3, force_limit: float = 500.0,
-                 substeps: int = 1, force_penalty: float = 0.01, initial_error: float = 0.0,
-                 robot_params: RobotParams | None = None, plant_params: RobotParams | None = None,
-                 payload: float = 0.0, model_error: float = 0.0):
-        self.num_envs = integer("num_envs", num_envs, 1)
-        self.noise_level = number("noise_level", noise_level, 0.0, 1.0)
-        self.dt = number("dt", dt, 0.0, 0.1, low_open=True)
-        self.force_limit = number("force_limit", force_limit, 0.0, 1e6, low_open=True)
-        self.substeps = integer("substeps", substeps, 1, 1000)
-        self.force_penalty = number("force_penalty", force_penalty, 0.0, 1e6)
-        self.initial_error = number("initial_error", initial_error, 0.0, 0.02)
-        self.payload = number("payload", payload, 0.0, 1e3)
-        self.model_error = number("model_error", model_error, 0.0, 0.5)
-        for name, params in (("robot_params", robot_params), ("plant_params", plant_params)):
-            if params is not None and not isinstance(params, RobotParams):
-                raise ValueError(f"{name} must be a RobotParams (or None), got {type(params).__name__}")
-        self.robot = PSP3Robot(robot_params)
+    Args:
+        num_envs: number of copies (>= 1).
+        config: the task settings; None builds one from ``options`` (the arguments of :class:`PSP3Env`).
+    """
+
+    def __init__(self, num_envs: int = 1, config: EnvConfig | None = None, **options):
+        self.num_envs = n = integer("num_envs", num_envs, 1)
+        self.config = config = config if config is not None else EnvConfig.of(options)
+        self.robot = PSP3Robot(config.robot_params)
         """The nominal model: what the controllers are told."""
-        self.plant_robot = PSP3Robot(plant_params if plant_params is not None else self.robot.params, self.payload)
+        self.plant_robot = PSP3Robot(config.plant_params if config.plant_params is not None else self.robot.params,
+                                     config.payload)
         """The plant before any per-episode draw (its geometry and limits hold for every copy)."""
-        self.reference = make_reference(reference, self.robot)
-        self.trajectory = self.reference.joint_trajectory(self.robot, self.dt)
-        self.max_steps = len(self.trajectory.t) - 1
-        traj = self.trajectory
-        self._reference = np.ascontiguousarray(np.hstack([traj.tip, traj.q, traj.dq, traj.ddq]))
-        self._start = np.concatenate([traj.q[0], traj.dq[0]])
-        self._task = np.array([self.dt, self.force_limit, self.force_penalty, self.noise_level])
-        n = self.num_envs
-        self.state = np.zeros((n, 6))
-        """Plant state per copy: ``q`` (m), ``dq`` (m/s)."""
-        self.plant_model = np.zeros((n, _task.MODEL_SIZE))
-        self.tip = np.zeros((n, 3))
-        """The plant's tool tip per copy, m."""
-        self.step_index = np.zeros(n, dtype=np.int64)
+        self.realism = config.realism
+        reference = config.reference
+        self.distribution = None if isinstance(reference, (str, HarmonicReference)) else reference
+        """The path distribution every reset draws from, or None for a fixed reference."""
+        if self.distribution is None:
+            fixed = make_reference(reference, self.robot)
+            trajectory = fixed.joint_trajectory(self.robot, self.dt)
+            paths = _path_table(trajectory)[None]
+        else:
+            fixed, trajectory, paths = None, None, np.zeros((n, 1, 12))
+        self.references: list[HarmonicReference | None] = [fixed] * n
+        """Every copy's path this episode (None before its first reset with a distribution)."""
+        self.trajectories: list[JointTrajectory | None] = [trajectory] * n
+        """Every copy's joint trajectory this episode."""
+        path_steps = np.full(n, len(trajectory.t) - 1 if trajectory is not None else 0, dtype=np.int64)
+        self.task = _task.Task(np.array([self.dt, self.force_limit, self.force_penalty, self.noise_level,
+                                         self.substeps]), paths, np.zeros(n, dtype=np.int64)
+                               if self.distribution is None else np.arange(n, dtype=np.int64), path_steps)
+        self.carried = _task.Carried(np.zeros((n, 6)), np.zeros((n, _task.MODEL_SIZE)), np.zeros((n, 3)),
+                                     np.zeros(n, dtype=np.int64), np.zeros((n, 6)))
+        self.state, self.plant_model, self.tip, self.step_index = self.carried[:4]
         self.factors = np.ones((n, len(UNCERTAIN_FIELDS)))
         """Per copy, the factors of :data:`UNCERTAIN_FIELDS` drawn for its episode."""
-        self.bodies = np.repeat(self.plant_robot.body, n, axis=0)
+        self.friction_factors = np.ones((n, 9))
+        """Per copy, the factors ``1 + spread r`` of the nine friction values drawn for its episode."""
+        realism = self.realism
+        friction = realism.friction_rows(self.friction_factors if realism.friction_spread > 0 else None)
+        self.plant = _task.Plant(self.plant_robot.geometry, np.repeat(self.plant_robot.body, n, axis=0),
+                                 self.plant_robot.limits, friction)
+        self.bodies = self.plant.bodies
+        self.nominal = _task.Nominal(self.robot.geometry, self.robot.body, np.zeros(1, dtype=bool))
+        self.effects = realism.pack(self.dt)
+        self.effect_state = effect_state(n, realism.observation_delay, realism.action_delay)
+        kinds = (("sensor",) * (realism.sensor_noise > 0 or realism.velocity_noise > 0)
+                 + ("actuator",) * (realism.force_noise > 0)
+                 + ("disturbance",) * (realism.tip_force is not None and realism.tip_force.kind in ("white_noise",
+                                                                                                     "periodic"))
+                 + ("friction",) * (realism.friction_spread > 0) + ("path",) * (self.distribution is not None))
+        self.streams = Streams(n, kinds)
         self._values = _plant_values(self.plant_robot.params)
-        self.mismatch = self._differs()
-        self._generators: Generators | None = None
-        self._starts = np.zeros((n, 6))
-        self.obs = np.zeros((n, OBS_SIZE))
-        """The last observation per copy (layout of :data:`OBS_SIZE`)."""
-        self.model = np.zeros((n, _task.MODEL_SIZE))
-        """The last noisy nominal model per copy (layout of :data:`psp3_gym._task.MODEL_SIZE`)."""
-        self.tau = np.zeros((n, 3))
-        self.rewards = np.zeros((n, 3))
-        self.tip_error = np.zeros(n)
-        self.ended = np.zeros((n, 2), dtype=bool)
+        self.nominal.differs[0] = self._differs()
+        self.outputs = _task.Outputs(np.zeros((n, OBS_SIZE)), np.zeros((n, _task.MODEL_SIZE)), np.zeros((n, 3)),
+                                     np.zeros((n, 3)), np.zeros(n), np.zeros((n, 2), dtype=bool))
+        self.obs, self.model, self.tau, self.rewards, self.tip_error, self.ended = self.outputs
+        self._pack()
         self.plant_info = self._plant_info()
+
+    def __getattr__(self, name: str):
+        """The settings of :attr:`config` read as attributes (``sim.dt``, ``sim.noise_level``, ...)."""
+        if name != "config" and "config" in self.__dict__ and hasattr(self.config, name):
+            return getattr(self.config, name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def _pack(self) -> None:
+        """The kernel's argument tuples (rebuilt whenever an array of them is replaced)."""
+        self._args = (tuple(self.plant), tuple(self.nominal), tuple(self.task), self.effects, tuple(self.carried),
+                      tuple(self.effect_state), self.streams.addresses, tuple(self.outputs))
+
+    @property
+    def mismatch(self) -> bool:
+        """Whether some copy's plant differs from the nominal model."""
+        return bool(self.nominal.differs[0])
+
+    @property
+    def max_steps(self) -> int:
+        """Steps of the longest path a copy follows this episode (the fixed path's steps)."""
+        return int(self.task.path_steps.max())
+
+    @property
+    def path_steps(self) -> np.ndarray:
+        """Per copy, the control steps of its path this episode (its truncation step)."""
+        return self.task.path_steps
+
+    @property
+    def trajectory(self) -> JointTrajectory:
+        """Copy 0's joint trajectory this episode (the fixed reference's, without a distribution)."""
+        return self.trajectories[0]
+
+    @property
+    def reference(self) -> HarmonicReference:
+        """Copy 0's path this episode."""
+        return self.references[0]
 
     def _differs(self) -> bool:
         """Whether any copy's plant differs from the nominal model."""
@@ -106,37 +167,64 @@ class BatchSimulation:
         info = {"block_mass": values[:, 0], "sjoint_part_mass": values[:, 1], "star_mass": values[:, 2],
                 "sjoint_inertia": values[:, 3:6], "star_inertia": values[:, 6:9],
                 "payload": np.full(self.num_envs, self.payload), "factors": self.factors.copy()}
+        if self.realism.friction:
+            info["friction"] = np.broadcast_to(self.plant.friction[:, :9], (self.num_envs, 9)).copy()
         for value in info.values():
             value.setflags(write=False)
         return info
 
     def _advance(self, actions, rngs: Sequence[np.random.Generator], active: np.ndarray, restart: np.ndarray):
+        if not self.streams.same(rngs):
+            self.streams.update(rngs)
         if restart.any():
             self._draw_restarts(rngs, restart)
-        if self._generators is None or not self._generators.same(rngs):
-            self._generators = Generators(rngs)
-        plant = self.plant_robot
-        _task.advance(self.state, self.plant_model, self.tip, self.step_index, actions, active, restart, self._starts,
-                      plant.geometry, self.bodies, plant.limits, self.robot.geometry, self.robot.body, self.mismatch,
-                      self._reference, self._task, self.substeps, self._generators.addresses, self.obs, self.model, self.tau,
-                      self.rewards, self.tip_error, self.ended)
+        _task.advance(actions, active, restart, *self._args)
 
     def _draw_restarts(self, rngs: Sequence[np.random.Generator], restart: np.ndarray) -> None:
-        """The reset draws of the ``restart`` copies: plant factors, then the initial joint error."""
+        """The reset draws of the ``restart`` copies: plant factors, then the initial joint error
+        (from ``rngs``), the path and the friction factors (from their own streams)."""
+        cfg, starts = self.config, self.carried.starts
         for k in np.flatnonzero(restart):
             rng = rngs[k]
-            if self.model_error > 0:
-                self.factors[k] = 1.0 + self.model_error * rng.uniform(-1.0, 1.0, len(UNCERTAIN_FIELDS))
-            self._starts[k] = self._start
-            if self.initial_error > 0:
-                self._starts[k, 0:3] = self._start[0:3] + rng.uniform(-self.initial_error, self.initial_error, 3)
-        if self.model_error > 0:
+            if cfg.model_error > 0:
+                self.factors[k] = 1.0 + cfg.model_error * rng.uniform(-1.0, 1.0, len(UNCERTAIN_FIELDS))
+            if self.distribution is not None:
+                self._draw_path(k)
+            trajectory = self.trajectories[k]
+            starts[k, 0:3], starts[k, 3:6] = trajectory.q[0], trajectory.dq[0]
+            if cfg.initial_error > 0:
+                starts[k, 0:3] = trajectory.q[0] + rng.uniform(-cfg.initial_error, cfg.initial_error, 3)
+            if self.realism.friction_spread > 0:
+                draw = self.streams.stream(k, "friction").uniform(-1.0, 1.0, 9)
+                self.friction_factors[k] = 1.0 + self.realism.friction_spread * draw
+        if self.realism.friction_spread > 0:
+            self.plant.friction[restart] = self.realism.friction_rows(self.friction_factors[restart])
+        if cfg.model_error > 0:
             self.bodies[restart] = pack_body_rows(self.plant_robot.params, self.factors[restart], self.payload)
-            self.mismatch = self._differs()
+            self.nominal.differs[0] = self._differs()
+        if cfg.model_error > 0 or self.realism.friction_spread > 0:
             self.plant_info = self._plant_info()
 
+    def _draw_path(self, k: int) -> None:
+        """Copy ``k`` draws its path from the distribution and takes its joint trajectory."""
+        reference = self.distribution.draw(self.streams.stream(k, "path"))
+        if not isinstance(reference, HarmonicReference):
+            raise ValueError(f"the reference distribution's draw() must return a HarmonicReference, "
+                             f"got {type(reference).__name__}")
+        trajectory = reference.joint_trajectory(self.robot, self.dt)
+        table = _path_table(trajectory)
+        paths = self.task.paths
+        if len(table) > paths.shape[1]:  # a longer path than any so far: grow the pool
+            grown = np.zeros((paths.shape[0], len(table), 12))
+            grown[:, :paths.shape[1]] = paths
+            self.task = self.task._replace(paths=grown)
+            self._pack()
+        self.task.paths[k, :len(table)] = table
+        self.task.path_steps[k] = len(table) - 1
+        self.references[k], self.trajectories[k] = reference, trajectory
+
     def reset(self, rngs: Sequence[np.random.Generator], mask: np.ndarray | None = None) -> None:
-        """Put the copies selected by ``mask`` (all by default) on the start of the reference,
+        """Put the copies selected by ``mask`` (all by default) on the start of their path,
         each with its own plant draw and initial joint error (``rngs[k]`` for copy ``k``)."""
         restart = np.ones(self.num_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         self._advance(self.tau, rngs, np.zeros(self.num_envs, dtype=bool), restart)
@@ -149,17 +237,32 @@ class BatchSimulation:
         :attr:`tip_error` and :attr:`ended` (the rows of the other copies keep their values)."""
         self._advance(actions, rngs, active, restart)
 
+    def tip_ref(self, index: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """The reference tip (m) of the copies ``index`` at their current step, (..., 3)."""
+        return self.task.paths[self.task.path_index[index], self.step_index[index], 0:3].copy()
+
     def info(self, index: np.ndarray | slice = slice(None)) -> dict:
         """The info of the copies ``index`` (all by default), each entry with a leading copy axis:
-        the noisy ``model``, ``tip``, ``tip_ref``, ``tip_error``, ``time`` and ``plant``."""
+        the noisy ``model``, ``tip``, ``tip_ref``, ``tip_error``, ``time``, ``plant`` and ``true_state``."""
         m = self.model[index].copy()
         lead = m.shape[:-1]
         steps = self.step_index[index]
         return {"model": {"M": m[..., 0:9].reshape((*lead, 3, 3)), "C": m[..., 9:18].reshape((*lead, 3, 3)),
                           "G": m[..., 18:21].copy()},
-                "tip": self.tip[index].copy(), "tip_ref": self.trajectory.tip[steps].copy(),
-                "tip_error": self.tip_error[index].copy(), "time": self.trajectory.t[steps],
-                "plant": {k: v[index].copy() for k, v in self.plant_info.items()}}
+                "tip": self.tip[index].copy(), "tip_ref": self.tip_ref(index),
+                "tip_error": self.tip_error[index].copy(), "time": steps * self.dt,
+                "plant": {k: v[index].copy() for k, v in self.plant_info.items()},
+                "true_state": self.state[index].copy()}
+
+    def reference_info(self, copies: np.ndarray) -> tuple[dict | None, ...]:
+        """``info["reference"]`` of the vector env: per copy, its path's fields if it is in ``copies``
+        (a (N,) bool mask), else None."""
+        return tuple(reference_info(self.references[k]) if copies[k] else None for k in range(self.num_envs))
+
+
+def _path_table(trajectory: JointTrajectory) -> np.ndarray:
+    """(T + 1, 12) per control step: reference tip, ``q_ref``, ``dq_ref``, ``ddq_ref``."""
+    return np.hstack([trajectory.tip, trajectory.q, trajectory.dq, trajectory.ddq])
 
 
 def check_actions(actions, num_envs: int | None) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from typing import Any, ClassVar
 
 import numpy as np
@@ -11,29 +12,37 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from psp3_gym.params import RobotParams
-from psp3_gym.references import HarmonicReference
+from psp3_gym.config import EnvConfig
 from psp3_gym.simulation import OBS_SIZE, BatchSimulation, check_actions
+from psp3_gym.validation import integer
 
 
 def copy_seeds(seed: int | list[int | None] | None, num_envs: int) -> list[int | None]:
     """Per-copy seeds as Gymnasium's ``SyncVectorEnv`` gives them: ``seed + i`` for an int,
     the list itself for a list of ``num_envs`` seeds, all None for None."""
+    accepted = f"seed must be an int >= 0, None or a list of num_envs={num_envs} seeds"
     if seed is None:
         return [None] * num_envs
     if isinstance(seed, (list, tuple)):
         if len(seed) != num_envs:
-            raise ValueError(f"seed must be an int, None or a list of num_envs={num_envs} seeds, "
-                             f"got a list of {len(seed)}")
+            raise ValueError(f"{accepted}, got a list of {len(seed)}")
+        for s in seed:
+            if s is not None:
+                integer("seed", s, 0)
         return list(seed)
-    return [seed + i for i in range(num_envs)]
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise ValueError(f"{accepted}, got {seed!r}")
+    return [int(seed) + i for i in range(num_envs)]
 
 
 class PSP3VectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`~psp3_gym.env.PSP3Env` advanced by one compiled call per step.
 
-    Arguments, spaces, rewards and episode ends are those of :class:`~psp3_gym.env.PSP3Env`;
-    every info entry gains a leading ``num_envs`` axis. Each copy has its own random
+    Arguments (keywords, :class:`~psp3_gym.config.EnvConfig`), spaces, rewards and episode ends
+    are those of :class:`~psp3_gym.env.PSP3Env`; every info entry gains a leading ``num_envs``
+    axis. ``reference``, given by ``reset`` and by the steps where copies restart, is a tuple of
+    per-copy dicts (None for the copies that did not start an episode). With a path distribution
+    every copy draws its own path, and truncates at its own path's end. Each copy has its own random
     generator: after ``reset(seed=s)`` copy ``i`` replays a ``PSP3Env`` reset with seed
     ``s + i`` bit for bit (as Gymnasium's ``SyncVectorEnv``), and with ``model_error > 0``
     every copy draws its own plant. A list of ``num_envs`` seeds seeds the copies one by
@@ -43,17 +52,10 @@ class PSP3VectorEnv(VectorEnv):
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, noise_level: float = 0.0, reference: str | HarmonicReference = "ellipse",
-                 dt: float = 1e-3, force_limit: float = 500.0, substeps: int = 1, force_penalty: float = 0.01,
-                 initial_error: float = 0.0, robot_params: RobotParams | None = None,
-                 plant_params: RobotParams | None = None, payload: float = 0.0, model_error: float = 0.0,
-                 render_mode: str | None = None):
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **options):
         if render_mode is not None:
             raise ValueError(f"render_mode must be None for the vector env, got {render_mode!r}")
-        self.sim = BatchSimulation(num_envs, noise_level=noise_level, reference=reference, dt=dt,
-                                   force_limit=force_limit, substeps=substeps, force_penalty=force_penalty,
-                                   initial_error=initial_error, robot_params=robot_params,
-                                   plant_params=plant_params, payload=payload, model_error=model_error)
+        self.sim = BatchSimulation(num_envs, EnvConfig.of(options))
         self.robot = self.sim.robot
         """The nominal model (what the controllers are told)."""
         self.num_envs = self.sim.num_envs
@@ -77,7 +79,9 @@ class PSP3VectorEnv(VectorEnv):
         self.sim.reset(self.copy_rngs)
         self._done[:] = False
         self._started = True
-        return self.sim.obs.copy(), self.sim.info()
+        info = self.sim.info()
+        info["reference"] = self.sim.reference_info(np.ones(self.num_envs, dtype=bool))
+        return self.sim.obs.copy(), info
 
     def step(self, actions):
         if not self._started:
@@ -89,4 +93,6 @@ class PSP3VectorEnv(VectorEnv):
         self._done = terminated | truncated
         info = sim.info()
         info.update(tau=sim.tau.copy(), reward_tip=sim.rewards[:, 1].copy(), reward_force=sim.rewards[:, 2].copy())
+        if restart.any():
+            info["reference"] = sim.reference_info(restart)
         return sim.obs.copy(), sim.rewards[:, 0].copy(), terminated, truncated, info

@@ -54,3 +54,64 @@ def test_fuzzy_torques_reproduce_release_0_1_0(name, method):
     assert_close(tau, GOLDEN[f"{name}_{method}_tau"])
     assert_close(ctrl.torque_interval[0], GOLDEN[f"{name}_{method}_lower"])
     assert_close(ctrl.torque_interval[1], GOLDEN[f"{name}_{method}_upper"])
+
+
+# Release 0.2.0's env, bit for bit: ``tests/data/kernel_v0_2_0.npz`` was recorded with
+# commit 899acc3 by exactly the loops below (a CTC plus a seeded uniform disturbance, episodes
+# ending and restarting), before the compiled step took named structures and the realism
+# effects. With every effect off and a fixed reference, today's env must give the same bits.
+KERNEL = np.load(Path(__file__).parent / "data" / "kernel_v0_2_0.npz")
+
+
+def _single_episode(**kwargs):
+    from psp3_gym.env import PSP3Env
+
+    env = PSP3Env(**kwargs)
+    ctc = controllers.make("ctc")
+    rng = np.random.default_rng(3)
+    obs, info = env.reset(seed=7)
+    out = {"obs": [obs], "M": [info["model"]["M"]], "G": [info["model"]["G"]], "tip": [info["tip"]], "rew": [0.0],
+           "tau": [np.zeros(3)], "ended": [[False, False]]}
+    for _ in range(420):
+        action = ctc.predict(obs, model=info["model"])[0] + rng.uniform(-20, 20, 3)
+        obs, reward, terminated, truncated, info = env.step(action)
+        for key, value in (("obs", obs), ("M", info["model"]["M"]), ("G", info["model"]["G"]), ("tip", info["tip"]),
+                           ("rew", reward), ("tau", info["tau"]), ("ended", [terminated, truncated])):
+            out[key].append(value)
+        if terminated or truncated:
+            obs, info = env.reset()
+    return {key: np.array(value) for key, value in out.items()}
+
+
+def _vector_episode(**kwargs):
+    from psp3_gym.vector_env import PSP3VectorEnv
+
+    env = PSP3VectorEnv(num_envs=3, **kwargs)
+    ctc = controllers.make("ctc")
+    rng = np.random.default_rng(4)
+    obs, info = env.reset(seed=11)
+    out = {"obs": [obs], "M": [info["model"]["M"]], "tip": [info["tip"]], "tipref": [info["tip_ref"]],
+           "rew": [np.zeros(3)], "ended": [np.zeros((3, 2), bool)]}
+    for _ in range(420):
+        action = ctc.predict(obs, model=info["model"])[0] + rng.uniform(-60, 60, (3, 3))
+        obs, reward, terminated, truncated, info = env.step(action)
+        for key, value in (("obs", obs), ("M", info["model"]["M"]), ("tip", info["tip"]), ("tipref", info["tip_ref"]),
+                           ("rew", reward), ("ended", np.stack([terminated, truncated], 1))):
+            out[key].append(value)
+    return {key: np.array(value) for key, value in out.items()}
+
+
+@pytest.mark.parametrize("case, run, kwargs", [
+    ("single_noise", _single_episode, {"noise_level": 0.25, "initial_error": 0.002, "dt": 0.01}),
+    ("single_mismatch", _single_episode, {"noise_level": 0.1, "model_error": 0.2, "payload": 0.7, "dt": 0.01,
+                                          "substeps": 3, "reference": "figure-eight"}),
+    ("vector_mismatch", _vector_episode, {"noise_level": 0.3, "model_error": 0.3, "payload": 1.0,
+                                          "initial_error": 0.003, "dt": 0.01}),
+    ("vector_plain", _vector_episode, {"dt": 0.01, "reference": "random-5"}),
+])
+@pytest.mark.parametrize("realism", [None, "none"])
+def test_everything_off_reproduces_release_0_2_0_bit_for_bit(case, run, kwargs, realism):
+    got = run(**kwargs, realism=realism)
+    assert got["ended"].any()  # the recording crosses an episode end and a restart
+    for key, value in got.items():
+        np.testing.assert_array_equal(value, KERNEL[f"{case}__{key}"], err_msg=f"{case} {key}")
