@@ -7,6 +7,7 @@ from gymnasium.envs.registration import register, registry
 
 from psp3_gym.env import PSP3Env
 from psp3_gym.params import RobotParams
+from psp3_gym.realism import PRESETS, Realism, TipForce
 from psp3_gym.references import HarmonicReference, JointTrajectory, ellipse, figure_eight, make_reference, random_smooth
 from psp3_gym.robot import PSP3Robot
 from psp3_gym.simulation import OBS_SIZE
@@ -21,12 +22,15 @@ if "PSP3-v0" not in registry:
 
 __all__ = [
     "OBS_SIZE",
+    "PRESETS",
     "HarmonicReference",
     "JointTrajectory",
     "PSP3Env",
     "PSP3Robot",
     "PSP3VectorEnv",
+    "Realism",
     "RobotParams",
+    "TipForce",
     "__version__",
     "ellipse",
     "figure_eight",
