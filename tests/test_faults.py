@@ -206,6 +206,49 @@ def test_a_million_random_steps_single_and_vector():
     assert ended > 1000  # random forces do leave the workspace: termination was exercised
 
 
+class _RandomPaths:
+    """The fault test's own path distribution: one of 12 random smooth paths of 2-20 mm and 0.5-2 s."""
+
+    def __init__(self):
+        from psp3_gym.references import random_smooth
+
+        self.paths = [random_smooth(seed=s, amplitude=0.002 + 0.0015 * s, duration=(0.5, 1.0, 2.0)[s % 3])
+                      for s in range(12)]
+
+    def draw(self, rng):
+        return self.paths[int(rng.integers(len(self.paths)))]
+
+
+def test_a_million_random_steps_under_harsh_realism_on_random_paths():
+    """The same abuse with every effect of the harsh preset on and a new random path per episode:
+    every observation, reward and true state finite, no exception."""
+    rng = np.random.default_rng(1)
+    kwargs = {"noise_level": 0.5, "initial_error": 0.02, "model_error": 0.3, "payload": 1.0, "realism": "harsh",
+              "reference": _RandomPaths()}
+    venv = PSP3VectorEnv(num_envs=250, **kwargs)
+    venv.reset(seed=0)
+    ended = bad = 0
+    for _ in range(4000):
+        actions = rng.uniform(-700, 700, size=(250, 3))
+        actions[rng.random((250, 3)) < 0.001] = np.nan
+        actions[rng.random((250, 3)) < 0.0005] = np.inf
+        obs, reward, terminated, truncated, info = venv.step(actions)
+        bad += int((~np.isfinite(obs)).any(axis=1).sum() + (~np.isfinite(reward)).sum()
+                   + (~np.isfinite(info["true_state"])).any(axis=1).sum())
+        ended += int(terminated.sum() + truncated.sum())
+    env = PSP3Env(**kwargs)
+    env.reset(seed=1)
+    for k in range(50_000):
+        action = rng.uniform(-700, 700, size=3) if k % 7 else np.array([np.inf, -np.inf, np.nan])
+        obs, reward, terminated, truncated, info = env.step(action)
+        bad += not (np.isfinite(obs).all() and np.isfinite(reward) and np.isfinite(info["true_state"]).all())
+        if terminated or truncated:
+            ended += 1
+            env.reset()
+    assert bad == 0
+    assert ended > 500  # episodes ended (paths of 0.5-2 s) and restarted on new paths
+
+
 def test_copied_and_unpickled_envs_draw_from_their_own_generators():
     """The compiled draws use the generators' memory addresses: a copy must use its own."""
     import copy
