@@ -12,6 +12,11 @@ UNCERTAIN_FIELDS = ("block_mass", "sjoint_part_mass", "star_mass", "sjoint_inert
 """The masses and inertias a structural model error scales, one factor each (:meth:`RobotParams.scaled`)."""
 
 
+def _triple(values) -> bool:
+    """Whether ``values`` is a sequence of three items."""
+    return isinstance(values, (tuple, list, np.ndarray)) and len(values) == 3
+
+
 def _diag(*values: float) -> tuple[float, float, float]:
     return tuple(float(v) for v in values)  # type: ignore[return-value]
 
@@ -62,14 +67,19 @@ class RobotParams:
             object.__setattr__(self, name, number(name, getattr(self, name), 0.0))
         for name in ("sjoint_inertia", "star_inertia"):
             values = getattr(self, name)
-            if len(values) != 3:
+            if not _triple(values):
                 raise ValueError(f"{name} must be three principal moments >= 0 (kg m^2), got {values!r}")
             object.__setattr__(self, name, tuple(number(f"{name}[{i}]", v, 0.0) for i, v in enumerate(values)))
-        if len(self.column_angles_deg) != 3:
+        if not _triple(self.column_angles_deg):
             raise ValueError(f"column_angles_deg must hold 3 angles, got {self.column_angles_deg!r}")
-        object.__setattr__(self, "column_angles_deg",
-                           tuple(number(f"column_angles_deg[{i}]", v) for i, v in enumerate(self.column_angles_deg)))
-        if len(self.stroke) != 2:
+        angles = tuple(number(f"column_angles_deg[{i}]", v) for i, v in enumerate(self.column_angles_deg))
+        offsets = [(a - 120.0 * i + 180.0) % 360.0 - 180.0 for i, a in enumerate(angles)]
+        if max(abs(o) for o in offsets) > 1e-9:
+            raise ValueError("column_angles_deg must be (0, 120, 240) degrees up to whole turns: the closed-form "
+                             "kinematics take the star's arms at those angles and arm 1 along the star's x axis, "
+                             f"got {self.column_angles_deg!r}")
+        object.__setattr__(self, "column_angles_deg", angles)
+        if not isinstance(self.stroke, (tuple, list)) or len(self.stroke) != 2:
             raise ValueError(f"stroke must be (low, high) in m, got {self.stroke!r}")
         low, high = (number(f"stroke[{i}]", v) for i, v in enumerate(self.stroke))
         if not low < high:

@@ -20,6 +20,25 @@ HOME_Q = (0.30, 0.30, 0.30)
 """Joint positions of the home pose (level star), m."""
 
 
+MAX_DURATION = 3600.0
+"""Longest reference, s."""
+
+MAX_STEPS = 1_000_000
+"""Most control steps a reference may be sampled at (memory: 96 bytes a step per path)."""
+
+
+def _finite_array(name: str, value, ndim: int) -> np.ndarray:
+    """``value`` as a read-only float64 array of ``ndim`` dimensions with finite entries."""
+    try:
+        array = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an array of real numbers, got {value!r}") from None
+    if array.ndim != ndim or not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be a {ndim}-d array of finite numbers, got {value!r}")
+    array.setflags(write=False)
+    return array
+
+
 class JointTrajectory(NamedTuple):
     """A reference sampled every control period: times (T+1,), tip (T+1, 3) and joints."""
 
@@ -50,6 +69,23 @@ class HarmonicReference:
     phases: np.ndarray
     duration: float
 
+    def __post_init__(self) -> None:
+        """Checks every field (ValueError naming it); arrays become read-only float64 copies."""
+        if not isinstance(self.name, str):
+            raise ValueError(f"name must be a str, got {type(self.name).__name__}")
+        frequencies = _finite_array("frequencies", self.frequencies, 1)
+        k = len(frequencies)
+        if k < 1:
+            raise ValueError("frequencies must hold at least one angular frequency (rad/s), got none")
+        shapes = {"centre": (3,), "amplitudes": (k, 3), "phases": (k, 3)}
+        for name, shape in shapes.items():
+            array = _finite_array(name, getattr(self, name), len(shape))
+            if array.shape != shape:
+                raise ValueError(f"{name} must have shape {shape} (one row per frequency), got {array.shape}")
+            object.__setattr__(self, name, array)
+        object.__setattr__(self, "frequencies", frequencies)
+        object.__setattr__(self, "duration", number("duration", self.duration, 0.0, MAX_DURATION, low_open=True))
+
     def tip(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Tip position (m), velocity (m/s) and acceleration (m/s^2) at times ``t`` (s), each (..., 3)."""
         t = np.asarray(t, dtype=np.float64)[..., None, None]
@@ -62,6 +98,9 @@ class HarmonicReference:
 
     def joint_trajectory(self, robot: PSP3Robot, dt: float) -> JointTrajectory:
         """Sample the reference every ``dt`` seconds and map it to the joints."""
+        if self.duration / dt > MAX_STEPS:
+            raise ValueError(f"dt={dt} s gives {self.duration / dt:.3g} control steps over the {self.duration} s "
+                             f"reference; at most {MAX_STEPS} are allowed (dt >= {self.duration / MAX_STEPS:.3g} s)")
         steps = round(self.duration / dt)
         if steps < 1 or abs(steps * dt - self.duration) > 1e-9 * max(1.0, self.duration):
             raise ValueError(f"dt must divide the reference duration {self.duration} s, got dt={dt}")
@@ -147,7 +186,8 @@ def make_reference(reference: str | HarmonicReference, robot: PSP3Robot | None =
     if isinstance(reference, str):
         if reference in REFERENCES:
             return REFERENCES[reference](robot)
-        if reference.startswith("random-") and reference[7:].isdigit():
+        if reference.startswith("random-") and reference[7:].isascii() and reference[7:].isdigit():
             return random_smooth(robot, seed=int(reference[7:]))
     raise ValueError(
-        f"reference must be a HarmonicReference or one of {sorted(REFERENCES)} or 'random-SEED', got {reference!r}")
+        f"reference must be a HarmonicReference or one of {sorted(REFERENCES)} or 'random-SEED' "
+        f"(SEED in ASCII digits), got {reference!r}")

@@ -241,3 +241,20 @@ def test_vector_env_noise_differs_between_copies():
     assert not np.allclose(M[0], M[1])
     with pytest.raises(ValueError, match="num_envs must be an integer >= 1"):
         psp3_gym.PSP3VectorEnv(num_envs=0)
+
+
+@pytest.mark.parametrize("seed", ["1", 1.0, True, -1, [1, "2"]])
+def test_vector_reset_refuses_seeds_that_are_not_integers(seed):
+    venv = psp3_gym.PSP3VectorEnv(num_envs=2, reference=SHORT)
+    with pytest.raises(ValueError, match="seed must be an int"):
+        venv.reset(seed=seed)
+
+
+def test_a_tiny_dt_is_a_value_error_naming_dt():
+    with pytest.raises(ValueError, match=r"dt=1e-09 s gives .* control steps"):
+        PSP3Env(dt=1e-9)
+
+
+def test_unknown_vector_env_options_are_named():
+    with pytest.raises(ValueError, match=r"unknown env option\(s\) \['noise'\]"):
+        psp3_gym.PSP3VectorEnv(num_envs=2, noise=0.1)

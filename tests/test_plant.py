@@ -165,3 +165,21 @@ def test_fuzzy_training_uses_the_nominal_model_only():
     obs, _ = env.reset(seed=0)
     M, C, G = PSP3Robot().dynamics(obs[0:3], obs[3:6])
     np.testing.assert_array_equal(Y[0], np.concatenate([M.ravel(), C.ravel(), G]))
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"star_inertia": 5}, r"star_inertia must be three principal moments >= 0 \(kg m\^2\), got 5"),
+    ({"sjoint_inertia": (1e-4, 1e-4)}, r"sjoint_inertia must be three principal moments"),
+    ({"column_angles_deg": (0, 0, 0)}, r"column_angles_deg must be \(0, 120, 240\) degrees up to whole turns"),
+    ({"column_angles_deg": (10, 130, 250)}, r"column_angles_deg must be \(0, 120, 240\)"),
+    ({"column_angles_deg": 0}, r"column_angles_deg must hold 3 angles"),
+])
+def test_robot_params_refuse_shapes_and_geometries_the_model_cannot_take(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        RobotParams(**kwargs)
+
+
+def test_column_angles_up_to_whole_turns_are_the_same_robot():
+    turned = PSP3Robot(RobotParams(column_angles_deg=(360.0, 480.0, -120.0)))
+    q = np.array([0.30, 0.33, 0.28])
+    np.testing.assert_allclose(turned.tool_tip(q), PSP3Robot().tool_tip(q), atol=1e-14)

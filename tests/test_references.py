@@ -95,3 +95,53 @@ def test_reference_errors(robot):
     far = dataclasses.replace(ellipse(robot), amplitudes=np.array([[0.5, 0.0, 0.0]]))
     with pytest.raises(ValueError, match="unreachable"):
         far.joint_trajectory(robot, 1e-3)
+
+
+@pytest.mark.parametrize("name", ["random-²", "random-٣", "random-", "random-1.5", "random--1"])
+def test_random_seed_names_take_ascii_digits_only(name):
+    with pytest.raises(ValueError, match=r"'random-SEED' \(SEED in ASCII digits\), got"):
+        make_reference(name)
+
+
+def test_random_seed_name_is_that_seed():
+    np.testing.assert_array_equal(make_reference("random-3").amplitudes, random_smooth(seed=3).amplitudes)
+
+
+def _fields(**changes):
+    from psp3_gym.references import HarmonicReference
+
+    base = {"name": "x", "centre": [0.0, 0.0, 0.23], "amplitudes": [[0.01, 0.0, 0.0]], "frequencies": [1.0],
+            "phases": [[0.0, 0.0, 0.0]], "duration": 2.0}
+    return HarmonicReference(**{**base, **changes})
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"duration": float("nan")}, r"duration must be a finite number in \(0, 3600\], got nan"),
+    ({"duration": -1.0}, r"duration must be a finite number in \(0, 3600\]"),
+    ({"duration": "4"}, r"duration must be a real number"),
+    ({"centre": [0.0, 0.23]}, r"centre must have shape \(3,\)"),
+    ({"amplitudes": [[0.01, 0.0]]}, r"amplitudes must have shape \(1, 3\)"),
+    ({"phases": [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]}, r"phases must have shape \(1, 3\)"),
+    ({"frequencies": []}, r"frequencies must hold at least one"),
+    ({"frequencies": [[1.0]]}, r"frequencies must be a 1-d array of finite numbers"),
+    ({"amplitudes": [[np.nan, 0.0, 0.0]]}, r"amplitudes must be a 2-d array of finite numbers"),
+    ({"centre": ["a", 0.0, 0.0]}, r"centre must be an array of real numbers"),
+    ({"name": 3}, r"name must be a str"),
+])
+def test_harmonic_reference_fields_are_checked(changes, message):
+    with pytest.raises(ValueError, match=message):
+        _fields(**changes)
+
+
+def test_harmonic_reference_takes_lists_as_read_only_arrays(robot):
+    ref = _fields()
+    assert ref.amplitudes.dtype == np.float64 and not ref.amplitudes.flags.writeable
+    p, _, _ = ref.tip([0.0, np.pi / 2])
+    np.testing.assert_allclose(p[1], [0.01, 0.0, 0.23], atol=1e-15)
+    traj = ref.joint_trajectory(robot, 0.01)
+    assert traj.q.shape == (201, 3)
+
+
+def test_a_tiny_dt_is_refused_before_any_allocation(robot):
+    with pytest.raises(ValueError, match=r"dt=1e-09 s gives 4e\+09 control steps .* at most 1000000 are allowed"):
+        ellipse(robot).joint_trajectory(robot, 1e-9)
