@@ -5,6 +5,13 @@
   (``_task.advance``, the same work without Python); their ratio is the Python overhead;
 - vector env at N = 1, 64, 1024 (alpha = 0.25), and at N = 1024 with a structural model
   error (every copy its own plant): the ratio to the same N without;
+- realism: the single env (CTC episode) and the vector env at N = 1024 with
+  ``realism="harsh"`` (every kind of effect on: friction with Stribeck and a per-episode
+  spread, noise, quantisation, filtered velocity, both delays, lag, force noise, a periodic
+  tip force) against all off (goal: >= 0.8 x);
+- paths: a reset with a path drawn from a distribution (a new joint trajectory) against a
+  reset on a fixed path, and the vector env at N = 1024 stepping per-copy paths against one
+  shared path;
 - one ``robot.dynamics`` call.
 
 Every figure is the median of ``--repeats`` timed blocks; the load average is printed
@@ -55,8 +62,8 @@ def ctc_actions(steps: int = 4000) -> np.ndarray:
     return np.array(actions)
 
 
-def single_env_step_us(actions: np.ndarray, repeats: int) -> float:
-    env = gym.make("PSP3-v0", noise_level=0.25)
+def single_env_step_us(actions: np.ndarray, repeats: int, **kwargs) -> float:
+    env = gym.make("PSP3-v0", noise_level=0.25, **kwargs)
 
     def episode():
         env.reset(seed=0)
@@ -70,20 +77,15 @@ def kernel_step_us(actions: np.ndarray, repeats: int) -> float:
     """The compiled task step alone (N = 1), on the same episode: what the env step costs without Python."""
     env = psp3_gym.PSP3Env(noise_level=0.25)
     env.reset(seed=0)
-    sim, plant = env.sim, env.sim.plant_robot
+    sim = env.sim
     active, restart = np.ones(1, dtype=bool), np.zeros(1, dtype=bool)
-    sim._advance(actions[:1], [env.np_random], active, restart)  # sets up the generator addresses
-    args = (sim.plant_model, sim.tip, sim.step_index)
     state0, model0, tip0 = sim.state.copy(), sim.plant_model.copy(), sim.tip.copy()
     rows = [a[None].copy() for a in actions]
 
     def episode():
         sim.state[:], sim.plant_model[:], sim.tip[:], sim.step_index[:] = state0, model0, tip0, 0
         for a in rows:
-            _task.advance(sim.state, *args, a, active, restart, sim._starts, plant.geometry, sim.bodies,
-                          plant.limits, sim.robot.geometry, sim.robot.body, sim.mismatch, sim._reference, sim._task,
-                          sim.substeps, sim._generators.addresses, sim.obs, sim.model, sim.tau, sim.rewards,
-                          sim.tip_error, sim.ended)
+            _task.advance(a, active, restart, *sim._args)
 
     return median_seconds(episode, repeats) / len(actions) * 1e6
 
@@ -100,6 +102,34 @@ def vector_env_rate(num_envs: int, repeats: int, **kwargs) -> float:
             env.step(actions)
 
     return steps * num_envs / median_seconds(run, repeats)
+
+
+class _Paths:
+    """A path distribution for timing: a seeded random smooth path of 4 s per draw (as ``random-SEED``)."""
+
+    def draw(self, rng):
+        return psp3_gym.random_smooth(seed=int(rng.integers(2**31)))
+
+
+class _Pool:
+    """Draws one of a few precomputed paths: the reset cost without building the path itself."""
+
+    def __init__(self):
+        self.paths = [psp3_gym.random_smooth(seed=s) for s in range(8)]
+
+    def draw(self, rng):
+        return self.paths[int(rng.integers(len(self.paths)))]
+
+
+def reset_us(reference, repeats: int) -> float:
+    env = psp3_gym.PSP3Env(reference=reference)
+    env.reset(seed=0)
+
+    def resets():
+        for _ in range(20):
+            env.reset()
+
+    return median_seconds(resets, repeats) / 20 * 1e6
 
 
 def dynamics_time_us(repeats: int) -> float:
@@ -135,6 +165,17 @@ def main() -> None:
     mismatch = vector_env_rate(1024, args.repeats, model_error=0.1)
     print(f"vector env N= 1024, model_error=0.1: {mismatch:11,.0f} env-steps/s = {mismatch / rates[1024]:.2f} "
           f"x the nominal plant (goal >= 0.80)")
+    harsh = single_env_step_us(actions, args.repeats, realism="harsh")
+    print(f"single env, realism='harsh':       {1e6 / harsh:9,.0f} steps/s = {step / harsh:.2f} x all off (goal >= 0.80)")
+    vec_harsh = vector_env_rate(1024, args.repeats, realism="harsh")
+    print(f"vector env N= 1024, realism='harsh': {vec_harsh:11,.0f} env-steps/s = {vec_harsh / rates[1024]:.2f} "
+          f"x all off (goal >= 0.80)")
+    fixed, pooled, drawn = (reset_us(r, args.repeats) for r in ("random-3", _Pool(), _Paths()))
+    print(f"reset, fixed path: {fixed:8.0f} us;  drawn from a pool: {pooled:8.0f} us = {pooled / fixed:.1f} x;  "
+          f"drawn and built (random_smooth + joint trajectory): {drawn:8.0f} us = {drawn / fixed:.1f} x")
+    per_copy = vector_env_rate(1024, args.repeats, reference=_Pool())
+    print(f"vector env N= 1024, per-copy paths: {per_copy:11,.0f} env-steps/s = {per_copy / rates[1024]:.2f} "
+          f"x one shared path")
     t = dynamics_time_us(args.repeats)
     print(f"robot.dynamics(q, dq), one state: {t:.2f} us   0.1.0: {BASELINE['dynamics_call_us']} us")
 
