@@ -63,6 +63,15 @@ def sac_folder(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
+def recurrent_folder(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("rl") / "recurrent-ppo"
+    train(TrainSettings(algo="recurrent-ppo", duration=DURATION, control_period=0.01,
+                        hyperparams={**TINY_PPO, "policy_kwargs": {"net_arch": [16], "lstm_hidden_size": 8}}),
+          out, eval_freq=0, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
 def pd_residual_folder(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("rl") / "res-pd"
     train(TrainSettings(algo="sac", duration=DURATION, residual="pd", action_scale=50.0,
@@ -194,10 +203,11 @@ def test_sac_automatic_entropy_coefficient_is_accepted():
 
 
 def test_build_rejects_what_the_algorithm_rejects():
-    with pytest.raises(ValueError, match=r"do not build a PPO model: ValueError: Policy Foo unknown \(hyperparameters: "
-                                         r"policy='Foo'"):
+    with pytest.raises(ValueError, match=r"^hyperparameter policy='Foo' does not build a PPO model "
+                                         r"\(ValueError: Policy Foo unknown\)$"):
         build(TrainSettings(duration=DURATION, hyperparams={**TINY_PPO, "policy": "Foo"}))
-    with pytest.raises(ValueError, match=r"do not build a PPO model: AssertionError: `batch_size` must be greater than 1"):
+    with pytest.raises(ValueError, match=r"^hyperparameter batch_size=1 does not build a PPO model \(AssertionError: "
+                                         r"`batch_size` must be greater than 1"):
         build(TrainSettings(duration=DURATION, hyperparams={**TINY_PPO, "batch_size": 1}))
     with pytest.raises(ValueError, match="normalize has an argument VecNormalize does not take"):
         build(TrainSettings(duration=DURATION, hyperparams={**TINY_PPO, "normalize": {"norm_obz": True}}))
@@ -285,7 +295,7 @@ def test_rl_controller_in_the_evaluation_runner(sac_folder):
     assert record["sae"] > 0
 
 
-@pytest.mark.parametrize("folder", ["sac_folder", "ctc_residual_folder"])
+@pytest.mark.parametrize("folder", ["sac_folder", "ctc_residual_folder", "recurrent_folder"])
 def test_harness_runs_the_seeds_of_a_policy_as_one_batch(folder, request, tmp_path):
     """The same records as one episode per seed; the residual's rows get different noisy models."""
     runner = pytest.importorskip("evaluate.runner")
@@ -299,6 +309,7 @@ def test_harness_runs_the_seeds_of_a_policy_as_one_batch(folder, request, tmp_pa
         assert {k: b[k] for k in ("sae", "rms_force", "steps", "terminated")} == \
             {k: a[k] for k in ("sae", "rms_force", "steps", "terminated")}
     assert (len({r["sae"] for r in alone}) == 3) == (folder == "ctc_residual_folder")
+    assert all(r["sae"] > 0 for r in alone)
 
 
 def test_deterministic_actions(sac_folder, observation):
@@ -326,7 +337,7 @@ def lockstep_forces(ctrl, seed: int, n: int, noise: float) -> np.ndarray:
     return np.array(forces)
 
 
-@pytest.mark.parametrize("folder", ["sac_folder", "ctc_residual_folder"])
+@pytest.mark.parametrize("folder", ["sac_folder", "ctc_residual_folder", "recurrent_folder"])
 def test_batch_in_lockstep_equals_one_episode_per_row(folder, request):
     """A pure policy, and one on a model-based base (whose rows need their own noisy models)."""
     ctrl = controllers.make(f"rl:{request.getfixturevalue(folder)}")
@@ -357,9 +368,9 @@ def test_hold_counter_and_reset(sac_folder, observation):
     ctrl = controllers.make(f"rl:{sac_folder}")
     calls = []
 
-    def policy_action(obs):
+    def policy_action(obs, rows):
         calls.append(len(calls))
-        return np.full(3, 0.1 * len(calls))
+        return np.full((len(rows), 3), 0.1 * len(calls))
 
     ctrl.policy_action = policy_action
     forces = [ctrl.predict(observation)[0][0] for _ in range(12)]
@@ -378,7 +389,7 @@ def test_residual_adds_the_base_action(pd_residual_folder, observation):
     assert np.all(np.abs(learned) <= 1.0)
     np.testing.assert_allclose(ctrl.predict(observation)[0], base + 50.0 * learned, rtol=0, atol=1e-9)
     ctrl.reset()
-    ctrl.policy_action = lambda obs: np.zeros(3)
+    ctrl.policy_action = lambda obs, rows: np.zeros((len(rows), 3))
     np.testing.assert_array_equal(ctrl.predict(observation)[0], base)  # zero learned action: exactly PD
 
 
@@ -391,7 +402,7 @@ def test_residual_on_a_fuzzy_base(tmp_path, observation):
     ctrl = controllers.make(f"rl:{out}")
     assert ctrl.agent.base.name == "it2-fctc" and ctrl.agent.base.training["training_noise"] == 0.25
     assert not ctrl.uses_model
-    ctrl.policy_action = lambda obs: np.zeros(3)
+    ctrl.policy_action = lambda obs, rows: np.zeros((len(rows), 3))
     np.testing.assert_array_equal(ctrl.predict(observation)[0], ctrl.agent.base.predict(observation)[0])
 
 
@@ -401,7 +412,7 @@ def test_model_based_residual_needs_the_model(ctc_residual_folder, observation):
     with pytest.raises(ValueError, match="needs model"):
         ctrl.predict(observation)
     _, info = short_env(noise_level=0.25).reset(seed=1)
-    ctrl.policy_action = lambda obs: np.array([1.0, 0.0, -0.5])
+    ctrl.policy_action = lambda obs, rows: np.array([[1.0, 0.0, -0.5]])
     expected = controllers.make("ctc").predict(observation, model=info["model"])[0] + [100.0, 0.0, -50.0]
     np.testing.assert_allclose(ctrl.predict(observation, model=info["model"])[0], expected, rtol=0, atol=1e-9)
 
@@ -479,7 +490,8 @@ assert not heavy, heavy
     (["--hyperparams", "learning_rate=-1"], "hyperparameter learning_rate must be a finite number > 0, got -1.0"),
     (["--hyperparams", "batch_size=0"], "hyperparameter batch_size must be an integer >= 1, got 0"),
     (["--algo", "sac", "--hyperparams", "batch_size=0"], "hyperparameter batch_size must be an integer >= 1, got 0"),
-    (["--hyperparams", "policy=Foo"], "do not build a PPO model: ValueError: Policy Foo unknown"),
+    (["--hyperparams", "policy=Foo"],
+     "hyperparameter policy='Foo' does not build a PPO model (ValueError: Policy Foo unknown)"),
     (["--timesteps", "0"], "n_timesteps must be an integer >= 1"),
     (["--n-envs", "0"], "hyperparameter n_envs must be an integer >= 1, got 0"),
     (["--eval-freq", "-5"], "--eval-freq must be >= 0"),
@@ -550,6 +562,36 @@ def test_cli_refuses_to_overwrite_without_force(tmp_path, capsys):
     assert exc.value.code == 2 and "is a file" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("algo", ["tqc", "crossq"])
+def test_sb3_contrib_off_policy_algorithms_train_and_load(algo, tmp_path, observation):
+    out = tmp_path / algo
+    tiny = {**TINY, "n_timesteps": 80, "policy_kwargs": {"net_arch": [16, 16]}}
+    summary = train(TrainSettings(algo=algo, duration=DURATION, hyperparams=tiny), out, eval_freq=40, eval_episodes=2,
+                    progress=False)
+    assert summary["policy_steps"] == 80 and summary["algo"] == algo
+    ctrl = controllers.make(f"rl:{out}")
+    assert type(ctrl.agent.model).__name__ == {"tqc": "TQC", "crossq": "CrossQ"}[algo]
+    a, _ = ctrl.predict(observation)
+    b, _ = controllers.make(f"rl:{out}").predict(observation)
+    np.testing.assert_array_equal(a, b)
+    assert np.all(np.abs(a) <= 500.0)
+
+
+def test_recurrent_policy_state_is_carried_within_an_episode(recurrent_folder):
+    """The LSTM state advances once per learned action: the same observation twice gives two
+    different actions, and a reset gives the first one again."""
+    ctrl = controllers.make(f"rl:{recurrent_folder}")
+    assert ctrl.recurrent and type(ctrl.agent.model).__name__ == "RecurrentPPO"
+    obs, _ = short_env().reset(seed=0)
+    first = ctrl.policy_action(obs)
+    second = ctrl.policy_action(obs)
+    ctrl.reset()
+    np.testing.assert_array_equal(ctrl.policy_action(obs), first)
+    assert not np.array_equal(first, second)
+    record = json.loads((recurrent_folder / "settings.json").read_text())
+    assert record["hyperparams"]["policy"] == "MlpLstmPolicy"
+
+
 def test_td3_trains(tmp_path, observation):
     out = tmp_path / "td3"
     train(TrainSettings(algo="td3", duration=DURATION, hyperparams={**TINY, "n_timesteps": 80}), out, eval_freq=0,
@@ -557,3 +599,167 @@ def test_td3_trains(tmp_path, observation):
     a, _ = controllers.make(f"rl:{out}").predict(observation)
     b, _ = controllers.make(f"rl:{out}").predict(observation)
     np.testing.assert_array_equal(a, b)
+
+
+# --- issue 21: no lost model, writable output, episode_start, named build errors --------------
+
+@pytest.fixture(scope="module")
+def ppo_folder(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("rl") / "ppo"
+    train(TrainSettings(duration=DURATION, control_period=0.01, hyperparams=TINY_PPO), out, eval_freq=0, progress=False)
+    return out
+
+
+def folder_bytes(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("bad", [["--hyperparams", "batch_size=0"],  # rejected by the range check
+                                 ["--hyperparams", "policy=Foo"],  # rejected when the model is built
+                                 ["--hyperparams", "policy_kwargs={'net_arch': 'x'}"]])
+def test_cli_force_with_a_bad_hyperparameter_keeps_the_earlier_model(tmp_path, capsys, bad):
+    out = tmp_path / "ppo"
+    assert main(cli_ppo(out, "--checkpoint-freq", "32")) == 0
+    before = folder_bytes(out)
+    assert {"model.zip", "vecnormalize.pkl", "settings.json", "best/model.zip"} <= set(before)
+    with pytest.raises(SystemExit) as exc:
+        main(cli_ppo(out, "--force", *bad))
+    assert exc.value.code == 2 and "hyperparameter" in capsys.readouterr().err
+    assert folder_bytes(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ppo"]  # no work folder left behind
+
+
+def test_a_failed_training_keeps_the_earlier_model(tmp_path, monkeypatch):
+    out = tmp_path / "ppo"
+    settings = TrainSettings(duration=DURATION, control_period=0.01, hyperparams=TINY_PPO)
+    train(settings, out, eval_freq=0, progress=False)
+    before = folder_bytes(out)
+
+    def crash(*args, **kwargs):
+        raise RuntimeError("the training crashed")
+
+    from stable_baselines3 import PPO
+    monkeypatch.setattr(PPO, "learn", crash)
+    with pytest.raises(RuntimeError, match="the training crashed"):
+        train(settings, out, force=True, eval_freq=0, progress=False)
+    assert folder_bytes(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ppo"]
+
+
+def test_force_replaces_the_run_on_success_and_keeps_other_files(tmp_path):
+    out = tmp_path / "ppo"
+    settings = TrainSettings(duration=DURATION, control_period=0.01, hyperparams=TINY_PPO)
+    train(settings, out, eval_freq=16, eval_episodes=1, checkpoint_freq=32, progress=False)
+    (out / "notes.txt").write_text("mine")
+    first = (out / "model.zip").read_bytes()
+    train(TrainSettings(duration=DURATION, control_period=0.01, seed=1, hyperparams=TINY_PPO), out, force=True,
+          eval_freq=0, progress=False)
+    assert (out / "model.zip").read_bytes() != first
+    assert not (out / "checkpoints").exists() and not (out / "best").exists()  # the earlier run's files are gone
+    assert (out / "notes.txt").read_text() == "mine"
+    assert json.loads((out / "settings.json").read_text())["settings"]["seed"] == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ppo"]
+
+
+def read_only_folder(tmp_path: Path) -> Path:
+    """A folder this process cannot write: chmod 555, or (as root, which ignores it) a read-only file system."""
+    folder = tmp_path / "locked"
+    folder.mkdir()
+    folder.chmod(0o555)
+    try:
+        (folder / "probe").write_text("x")
+    except OSError:
+        return folder
+    (folder / "probe").unlink()
+    for candidate in (Path("/sys"), Path("/proc/sys")):
+        try:
+            (candidate / "psp3-probe").mkdir()
+        except OSError:
+            return candidate
+        (candidate / "psp3-probe").rmdir()
+    pytest.skip("no read-only folder available to this user")
+
+
+def test_cli_read_only_output_folder_exits_2_before_any_work(tmp_path, capsys, monkeypatch):
+    locked = read_only_folder(tmp_path)
+    monkeypatch.setattr("controllers.rl.train.build", lambda *a, **k: pytest.fail("built a model"))
+    for out in (locked / "run", locked):
+        with pytest.raises(SystemExit) as exc:
+            main(cli_ppo(out, "--force"))
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and f"output folder {out} cannot be written" in err and "Traceback" not in err
+    with pytest.raises(SystemExit) as exc:
+        main(cli_ppo(tmp_path / "run", "--tensorboard", str(locked / "tb")))
+    assert exc.value.code == 2 and f"output folder {locked / 'tb'} cannot be written" in capsys.readouterr().err
+
+
+def test_build_error_names_the_policy_kwargs_key():
+    with pytest.raises(ValueError) as exc:
+        build(TrainSettings(duration=DURATION, hyperparams={**TINY_PPO, "policy_kwargs": {"net_arch": "x"}}))
+    message = str(exc.value)
+    assert message.startswith("hyperparameter policy_kwargs['net_arch']='x' does not build a PPO model (TypeError: ")
+    assert "learning_rate" not in message  # not the whole set
+    with pytest.raises(ValueError, match=r"^hyperparameter policy_kwargs\['activation_fn'\]='relu' does not build"):
+        build(TrainSettings(duration=DURATION, hyperparams={**TINY_PPO, "policy_kwargs": {"net_arch": [8],
+                                                                                            "activation_fn": "relu"}}))
+
+
+def monitored_env(duration: float):
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    reference = TrainSettings(duration=duration).make_reference()
+    return DummyVecEnv([lambda: Monitor(PSP3Env(reference=reference))])
+
+
+@pytest.mark.parametrize("folder", ["ppo_folder", "recurrent_folder"])
+def test_evaluate_policy_on_identical_episodes_gives_identical_returns(folder, request):
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    ctrl = controllers.make(f"rl:{request.getfixturevalue(folder)}")
+    assert ctrl.hold == 10
+    # 53 steps: each episode ends 3 calls into a hold, so a hold phase carried over would shift the next one
+    returns, lengths = evaluate_policy(ctrl, monitored_env(0.053), n_eval_episodes=3, return_episode_rewards=True)
+    assert lengths == [53, 53, 53]
+    assert returns[0] == returns[1] == returns[2]
+    ctrl.reset()
+    assert returns[0] == pytest.approx(episode_return(ctrl, 0.053), rel=1e-7)  # a fresh one-episode loop's
+
+
+def episode_return(ctrl, duration: float) -> float:
+    env = PSP3Env(reference=TrainSettings(duration=duration).make_reference())
+    obs, info = env.reset(seed=0)
+    total, done = 0.0, False
+    while not done:
+        action, _ = ctrl.predict(obs, model=info["model"])
+        obs, reward, terminated, truncated, info = env.step(action)
+        total += reward
+        done = terminated or truncated
+    return total
+
+
+@pytest.mark.parametrize("folder", ["ppo_folder", "recurrent_folder"])
+def test_episode_start_restarts_only_the_flagged_rows(folder, request):
+    """Row 1 restarts at call 23 (mid-hold): from there it gets the forces of a fresh episode, row 0 is unaffected."""
+    path = request.getfixturevalue(folder)
+    env = PSP3Env(reference=TrainSettings(duration=DURATION).make_reference())
+    observations = []
+    obs, _ = env.reset(seed=0)
+    for _ in range(40):
+        observations.append(obs)
+        obs, *_ = env.step(np.array([5.0, -3.0, 2.0]))
+    observations = np.array(observations)
+    single = controllers.make(f"rl:{path}")
+    reference = np.array([single.predict(o)[0] for o in observations])
+    batch = controllers.make(f"rl:{path}")
+    forces = []
+    for t in range(40):
+        rows = np.stack([observations[t], observations[t - 23 if t >= 23 else t]])
+        start = np.array([t == 0, t in (0, 23)])
+        forces.append(batch.predict(rows, episode_start=start)[0])
+    forces = np.array(forces)
+    np.testing.assert_array_equal(forces[:, 0], reference)
+    np.testing.assert_array_equal(forces[:23, 1], reference[:23])
+    np.testing.assert_array_equal(forces[23:, 1], reference[:17])
+    with pytest.raises(ValueError, match=r"episode_start must hold one flag per row \(2\), got 3"):
+        batch.predict(rows, episode_start=np.array([True, False, False]))

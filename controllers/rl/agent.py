@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.base import Controller
+from controllers.rl.settings import RECURRENT
 from controllers.rl.storage import SavedAgent, load_agent
 from controllers.rl.task import ForceMap, tracking_features
 
@@ -18,10 +19,12 @@ class RLController(Controller):
     lockstep (reset together, stepped together) and, as the training env
     (:class:`~controllers.rl.vec_env.TrackingVecEnv`) did:
 
-    1. every ``hold`` calls (the policy's control period over the env's 1 ms; the count
-       restarts in :meth:`reset` and is shared by the rows of a batch), computes the
-       learned action: :func:`tracking_features`, the saved ``VecNormalize`` statistics,
-       the deterministic policy; in between, the last learned action is held;
+    1. every ``hold`` calls (the policy's control period over the env's 1 ms; the count is
+       kept per row and restarts in :meth:`reset` and, for the rows it flags, on
+       ``episode_start``), computes the learned action: :func:`tracking_features`, the saved
+       ``VecNormalize`` statistics, the deterministic policy (a recurrent policy steps its
+       LSTM state, kept per row, once per learned action, as in training); in between, the
+       last learned action is held;
     2. returns the forces of the :class:`ForceMap`: ``base + scale * action`` (N), with the
        residual base controller, if any, acting on every call (on ``model=info["model"]``
        if it is model-based).
@@ -41,8 +44,10 @@ class RLController(Controller):
         self.name = f"rl:{agent.folder}"
         self.hold = agent.settings.hold
         self.force_map = ForceMap(agent.settings.force_scale, agent.base)
-        self._calls = 0
-        self._action: np.ndarray | None = None
+        self.recurrent = agent.settings.algo in RECURRENT
+        self._calls: np.ndarray | None = None  # per row: calls since the row's episode started
+        self._action: np.ndarray | None = None  # per row: the held learned action
+        self._lstm: list | None = None  # per row: the LSTM state of a recurrent policy (None: a fresh one)
 
     @property
     def uses_model(self) -> bool:  # type: ignore[override]
@@ -55,28 +60,68 @@ class RLController(Controller):
         return cls(load_agent(path))
 
     def reset(self) -> None:
-        """Start new episodes: the next call computes a fresh learned action."""
-        self._calls = 0
+        """Start new episodes on every row: the next call computes a fresh learned action
+        (from a fresh LSTM state for a recurrent policy)."""
+        self._calls = None
         self._action = None
+        self._lstm = None
         self.force_map.reset()
 
-    def policy_action(self, observation: np.ndarray) -> np.ndarray:
-        """The deterministic learned action in ``[-1, 1]^3`` for a (15,) or (N, 15) observation."""
+    def predict(self, observation: np.ndarray, state=None, episode_start=None, deterministic: bool = True,
+                *, model: dict | None = None) -> tuple[np.ndarray, None]:
+        """As :meth:`Controller.predict`; ``episode_start`` (a bool per row, as Stable-Baselines3's
+        ``evaluate_policy`` passes it) restarts the hold phase and the LSTM state of the rows
+        that start a new episode; when every row starts, it is :meth:`reset`. The recurrent
+        state is kept here, not passed through ``state`` (returned as None)."""
+        if episode_start is not None:
+            starts = np.asarray(episode_start, dtype=bool).reshape(-1)
+            if starts.all():
+                self.reset()
+            elif starts.any() and self._calls is not None:
+                if starts.size != self._calls.size:
+                    raise ValueError(f"episode_start must hold one flag per row ({self._calls.size}), "
+                                     f"got {starts.size}")
+                self._calls.reshape(-1)[starts] = 0
+                if self._lstm is not None:
+                    for row in np.flatnonzero(starts):
+                        self._lstm[row] = None
+        return super().predict(observation, state, None, deterministic, model=model)
+
+    def policy_action(self, observation: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """The deterministic learned actions in ``[-1, 1]^3`` of a (15,) or (N, 15) observation:
+        (3,) or (N, 3), or (len(rows), 3) for the rows ``rows`` only; computed one row at a time.
+        A recurrent policy advances the LSTM state of the rows it computes."""
+        if rows is None:
+            batch = np.shape(observation)[:-1]
+            return self.policy_action(observation, np.arange(int(np.prod(batch)))).reshape((*batch, 3))
         features = tracking_features(observation)
         if self.agent.normalizer is not None:
             features = self.agent.normalizer.normalize_obs(features)
+        features = features.reshape(-1, features.shape[-1])
         predict = self.agent.model.predict
-        if features.ndim == 1:
-            return np.asarray(predict(features, deterministic=True)[0], dtype=np.float64)
-        return np.array([predict(row, deterministic=True)[0] for row in features], dtype=np.float64)
+        if not self.recurrent:
+            return np.array([predict(features[k], deterministic=True)[0] for k in rows], dtype=np.float64).reshape(-1, 3)
+        if self._lstm is None or len(self._lstm) != len(features):
+            self._lstm = [None] * len(features)
+        actions = []
+        for k in rows:
+            fresh = self._lstm[k] is None
+            action, self._lstm[k] = predict(features[k][None], state=self._lstm[k], episode_start=np.array([fresh]),
+                                            deterministic=True)
+            actions.append(action[0])
+        return np.array(actions, dtype=np.float64).reshape(-1, 3)
 
     def _act(self, observation, model):
         batch = np.shape(observation)[:-1]
         if self._action is not None and self._action.shape[:-1] != batch:
             raise ValueError(f"observation batch {batch} differs from the episode's {self._action.shape[:-1]}: "
                              f"call reset() before driving other episodes")
-        if self._calls % self.hold == 0:
-            self._action = self.policy_action(observation)
+        if self._calls is None:
+            self._calls = np.zeros(batch, dtype=np.int64)
+            self._action = np.zeros((*batch, 3))
+        due = np.flatnonzero(self._calls % self.hold == 0)
+        if due.size:
+            self._action.reshape(-1, 3)[due] = self.policy_action(observation, due)
         self._calls += 1
         return self.force_map(self._action, observation, model)
 

@@ -65,11 +65,35 @@ class SaveFolder(BaseCallback):
         return True
 
 
+class WallClockLimit(BaseCallback):
+    """Stop learning once ``seconds`` of wall time have passed since training started.
+
+    Args:
+        seconds: the budget, s, > 0.
+    """
+
+    def __init__(self, seconds: float):
+        super().__init__()
+        if not (np.isfinite(seconds) and seconds > 0):
+            raise ValueError(f"seconds must be a finite number > 0, got {seconds!r}")
+        self.seconds = float(seconds)
+        self._start = 0.0
+
+    def _on_training_start(self) -> None:
+        self._start = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        return time.perf_counter() - self._start < self.seconds
+
+
 class Evaluation(BaseCallback):
     """Evaluate the deterministic policy at the start of training, every ``every`` policy
     steps and at the end (after the last update); each evaluation appends a row to :attr:`rows` (the columns of
     :data:`controllers.rl.curves.COLUMNS`) and calls ``on_row(rows)``; ``on_best()`` is
     called when an evaluation beats all earlier ones (fewer crashed episodes, then a lower mean SAE).
+    Each evaluation's mean tip error (mm) and mean SAE (m) are also logged as the scalars
+    ``eval/mean_tip_error_mm`` and ``eval/sae_m`` at the policy step count (TensorBoard,
+    if the model logs there).
 
     Args:
         evaluate: runs the evaluation episodes of the current policy.
@@ -117,6 +141,9 @@ class Evaluation(BaseCallback):
                "crashed": int(np.sum(episodes.terminated)), "episodes": len(episodes.sae),
                "steps_mean": float(np.mean(episodes.steps))}
         self.rows.append(row)
+        self.logger.record("eval/mean_tip_error_mm", row["mean_tip_error_mm"])
+        self.logger.record("eval/sae_m", row["sae_m"])
+        self.logger.dump(self.num_timesteps)
         self._next = self.num_timesteps + self.every
         self.on_row(self.rows)
         score = (row["crashed"], row["sae_m"])

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from controllers.rl.settings import ON_POLICY
 from psp3_gym.validation import integer, number
 
 HYPERPARAMS_FILE = importlib.resources.files("controllers.rl") / "hyperparams.yml"
@@ -32,8 +33,12 @@ def _int(low: int) -> Callable[[str, Any], int]:
     return lambda name, value: integer(name, value, low)
 
 
+AUTOMATIC_ENTROPY = ("sac", "tqc", "crossq")
+"""Algorithms whose ``ent_coef`` may be automatic."""
+
+
 def _automatic(value) -> bool:
-    """SAC's automatic entropy coefficient: ``"auto"`` or ``"auto_<initial value>"`` (checked by SAC)."""
+    """An automatic entropy coefficient: ``"auto"`` or ``"auto_<initial value>"`` (checked by the algorithm)."""
     return isinstance(value, str) and (value == "auto" or value.startswith("auto_"))
 
 
@@ -43,7 +48,7 @@ CHECKS: dict[str, Callable[[str, Any], Any]] = {
     "max_grad_norm": _real(0.0, low_open=True), "target_policy_noise": _real(0.0), "target_noise_clip": _real(0.0),
     "ent_coef": _real(0.0), "batch_size": _int(1), "n_steps": _int(1), "n_epochs": _int(1), "buffer_size": _int(1),
     "learning_starts": _int(0), "train_freq": _int(1), "gradient_steps": _int(-1), "policy_delay": _int(1),
-    "target_update_interval": _int(1),
+    "target_update_interval": _int(1), "top_quantiles_to_drop_per_net": _int(0),
 }
 """Range checks of the numeric constructor arguments (anything else is checked by building the model)."""
 
@@ -154,12 +159,12 @@ def resolve(algo: str, overrides: dict[str, Any] | None = None, path: str | Path
     noise_type = merged.pop("noise_type", None)
     noise_std = merged.pop("noise_std", 0.1)
     if noise_type is not None:
-        if algo == "ppo" or noise_type not in NOISE_TYPES:
+        if algo in ON_POLICY or noise_type not in NOISE_TYPES:
             raise ValueError(f"hyperparameter noise_type must be one of {', '.join(NOISE_TYPES)} "
                              f"(off-policy algorithms only), got {noise_type!r} for {algo}")
         noise_std = number("hyperparameter noise_std", noise_std, 0.0, low_open=True)
     for key, check in CHECKS.items():
-        if key in merged and not (key == "ent_coef" and algo == "sac" and _automatic(merged[key])):
+        if key in merged and not (key == "ent_coef" and algo in AUTOMATIC_ENTROPY and _automatic(merged[key])):
             merged[key] = check(f"hyperparameter {key}", merged[key])
     return Hyperparams(n_timesteps=integer("hyperparameter n_timesteps", merged.pop("n_timesteps"), 1),
                        n_envs=integer("hyperparameter n_envs", merged.pop("n_envs"), 1),

@@ -57,3 +57,52 @@ ppo:
   clip_range: 0.2
   ent_coef: 0.0
   policy_kwargs: {net_arch: [64, 64], log_std_init: -1.0}
+
+recurrent-ppo:
+  # SB3-contrib's RecurrentPPO: PPO's default task settings with an LSTM (64 units) before the
+  # 64x64 heads; the LSTM state is reset per episode in training and in rl:PATH (RLController).
+  n_timesteps: 4000000
+  n_envs: 64
+  normalize: {norm_obs: true, norm_reward: true}
+  policy: MlpLstmPolicy
+  n_steps: 256
+  batch_size: 2048
+  n_epochs: 10
+  learning_rate: 1.0e-3
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  policy_kwargs: {net_arch: [64, 64], log_std_init: -1.0, lstm_hidden_size: 64}
+
+tqc:
+  # SB3-contrib's TQC (truncated quantile critics). gradient_steps: see docs/rl.md ("SB3-contrib")
+  n_timesteps: 200000
+  n_envs: 8
+  normalize: {norm_obs: true, norm_reward: true}
+  policy: MlpPolicy
+  learning_rate: 7.3e-4
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  gamma: 0.99
+  tau: 0.005
+  train_freq: 1
+  gradient_steps: 2
+  top_quantiles_to_drop_per_net: 2
+  policy_kwargs: {net_arch: [256, 256], n_critics: 2}
+
+crossq:
+  # SB3-contrib's CrossQ (batch-normalised critics, no target network). gradient_steps: see docs/rl.md
+  n_timesteps: 200000
+  n_envs: 8
+  normalize: {norm_obs: true, norm_reward: true}
+  policy: MlpPolicy
+  learning_rate: 1.0e-3
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 2
+  policy_kwargs: {net_arch: {pi: [256, 256], qf: [512, 512]}}

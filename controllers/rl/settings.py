@@ -14,8 +14,21 @@ from psp3_gym.references import REFERENCES, HarmonicReference, make_reference
 from psp3_gym.simulation import BatchSimulation
 from psp3_gym.validation import integer, number
 
-ALGORITHMS = ("sac", "td3", "ppo")
-"""Stable-Baselines3 algorithms ``psp3-train`` can use."""
+ALGORITHMS = ("sac", "td3", "ppo", "recurrent-ppo", "tqc", "crossq")
+"""Algorithms ``psp3-train`` can use: Stable-Baselines3's SAC, TD3 and PPO, and SB3-contrib's
+RecurrentPPO (an LSTM policy), TQC and CrossQ."""
+
+ON_POLICY = ("ppo", "recurrent-ppo")
+"""The on-policy algorithms (no replay buffer, no exploration noise)."""
+
+RECURRENT = ("recurrent-ppo",)
+"""The algorithms with a recurrent (LSTM) policy."""
+
+CONTRIB = {"recurrent-ppo": "RecurrentPPO", "tqc": "TQC", "crossq": "CrossQ"}
+"""SB3-contrib's class name of each algorithm it provides."""
+
+CONTRIB_HINT = 'pip install -e ".[rl]"  (SB3-contrib is part of the rl extra)'
+"""How to install SB3-contrib."""
 
 ENV_DT = 1e-3
 """The env's control period, s: the evaluation period; the policy's is a multiple of it."""
@@ -32,7 +45,7 @@ class TrainSettings:
     """Everything that defines a training run (saved as ``settings.json`` beside the model).
 
     Args:
-        algo: ``"sac"``, ``"td3"`` or ``"ppo"``.
+        algo: one of :data:`ALGORITHMS`.
         noise: Eq. 17 alpha of the training env's model noise (and of a fuzzy base's
             training data), in [0, 1]. A policy without a model-based base never sees the model.
         reference: reference name (``"ellipse"``, ``"figure-eight"``, ``"random"``, ``"random-SEED"``).
@@ -168,17 +181,30 @@ def make_vec_env(settings: TrainSettings, base: Controller | None, num_envs: int
 
 
 def algorithm_class(algo: str):
-    """The Stable-Baselines3 class of ``algo`` (imports Stable-Baselines3)."""
+    """The Stable-Baselines3 or SB3-contrib class of ``algo`` (imports them); ImportError with
+    the install command if SB3-contrib is needed and missing."""
+    import importlib
+
     from controllers.rl import require_sb3
 
     sb3 = require_sb3()
+    if algo in CONTRIB:
+        try:
+            contrib = importlib.import_module("sb3_contrib")
+        except ImportError as exc:
+            raise ImportError(f"--algo {algo} needs SB3-contrib, which is not installed ({exc}); "
+                              f"install it with: {CONTRIB_HINT}") from exc
+        return getattr(contrib, CONTRIB[algo])
     return {"sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}[algo]
 
 
 __all__ = [
     "ALGORITHMS",
+    "CONTRIB",
     "ENV_DT",
     "FORCE_LIMIT",
+    "ON_POLICY",
+    "RECURRENT",
     "RESIDUAL_SCALE",
     "TrainSettings",
     "algorithm_class",

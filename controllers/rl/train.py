@@ -1,4 +1,5 @@
-"""Train PPO, SAC or TD3 on ``PSP3-v0``: ``psp3-train`` / ``python -m controllers.rl.train``.
+"""Train a policy on ``PSP3-v0``: ``psp3-train`` / ``python -m controllers.rl.train``
+(``psp3-train tune``: :mod:`controllers.rl.tune`).
 
 Example::
 
@@ -22,6 +23,7 @@ import json
 import os
 import shutil
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,8 +36,8 @@ import psp3_gym
 from controllers.base import Controller
 from controllers.registry import available
 from controllers.rl import require_sb3
-from controllers.rl.hyperparams import Hyperparams, parse_overrides, resolve
-from controllers.rl.settings import ALGORITHMS, TrainSettings, algorithm_class, make_base, make_vec_env
+from controllers.rl.hyperparams import Hyperparams, parse_overrides, read_file, resolve
+from controllers.rl.settings import ALGORITHMS, ON_POLICY, TrainSettings, algorithm_class, make_base, make_vec_env
 
 EVAL_SEED_OFFSET = 10_000
 """Evaluation episode ``i`` is seeded ``seed + EVAL_SEED_OFFSET + i``."""
@@ -45,7 +47,7 @@ EVALUATIONS = 20
 
 OUTPUTS = ("model.zip", "vecnormalize.pkl", "base.npz", "settings.json", "training.json", "learning_curve.csv",
            "learning_curve.png", "best", "checkpoints")
-"""What a run writes into its folder (removed first when an earlier run's folder is overwritten)."""
+"""What a run writes into its folder (replaced, once the new run is done, when an earlier run's folder is overwritten)."""
 
 
 @dataclass
@@ -60,23 +62,46 @@ class Run:
 
 
 def prepare_folder(out: str | Path, force: bool = False) -> Path:
-    """``out`` made ready for a run: FileExistsError if it holds files and not ``force``
-    (with ``force``, the files of an earlier run are removed; others are left),
-    NotADirectoryError if it is a file."""
+    """Check that ``out`` can take a run, without changing anything in it: FileExistsError if it
+    holds files and not ``force``, NotADirectoryError if it (or a parent) is a file,
+    PermissionError if it cannot be written (a file is created and removed to find out)."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"output folder {out} is a file")
-    if out.is_dir() and any(out.iterdir()):
-        if not force:
-            raise FileExistsError(f"output folder {out} is not empty (an earlier run?); choose another one or "
-                                  f"overwrite it with force=True (--force)")
-        for name in OUTPUTS:
-            target = out / name
-            if target.is_dir():
-                shutil.rmtree(target)
-            elif target.exists():
-                target.unlink()
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise FileExistsError(f"output folder {out} is not empty (an earlier run?); choose another one or "
+                              f"overwrite it with force=True (--force)")
+    existing = next(p for p in (out, *out.parents) if p.exists())
+    if not existing.is_dir():
+        raise NotADirectoryError(f"output folder {out} cannot be made: {existing} is a file")
+    try:
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as exc:
+        raise PermissionError(f"output folder {out} cannot be written ({existing}: {exc.strerror or exc})") from None
     return out
+
+
+def _work_folder(out: Path) -> Path:
+    """A new hidden folder beside ``out`` for the run to write into until it is done."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix=f".{out.name}.training-", dir=out.parent))
+
+
+def _swap_in(work: Path, out: Path) -> None:
+    """Replace the earlier run's files in ``out`` (:data:`OUTPUTS`; others are left) by those of ``work``."""
+    if not out.exists():
+        work.rename(out)
+        return
+    for name in OUTPUTS:
+        target = out / name
+        if target.is_dir():
+            shutil.rmtree(target)
+        elif target.exists():
+            target.unlink()
+    for item in work.iterdir():
+        item.rename(out / item.name)
+    work.rmdir()
 
 
 def _action_noise(hyperparams: Hyperparams):
@@ -88,13 +113,14 @@ def _action_noise(hyperparams: Hyperparams):
     return noise(mean=np.zeros(3), sigma=hyperparams.noise_std * np.ones(3))
 
 
-def build(settings: TrainSettings, *, verbose: int = 0) -> Run:
+def build(settings: TrainSettings, *, verbose: int = 0, tensorboard: str | Path | None = None) -> Run:
     """Resolve the hyperparameters, fit the residual base, make the training env and build
-    the Stable-Baselines3 model: everything before learning.
+    the model: everything before learning.
 
     ValueError naming the hyperparameter for a bad value: the file and the overrides are
-    range-checked (:func:`resolve`), and any value the algorithm rejects when the model is
-    built is reported with the algorithm's message.
+    range-checked (:func:`resolve`), and a value the algorithm rejects when the model is
+    built is named (the key, or the ``policy_kwargs`` entry, whose package default builds)
+    with the algorithm's message. ``tensorboard``: folder of Stable-Baselines3's TensorBoard logs.
     """
     require_sb3()
     from stable_baselines3.common.vec_env import VecNormalize
@@ -108,24 +134,65 @@ def build(settings: TrainSettings, *, verbose: int = 0) -> Run:
             venv = VecNormalize(venv, **{"gamma": hyperparams.kwargs.get("gamma", 0.99), **hyperparams.normalize})
         except TypeError as exc:
             raise ValueError(f"hyperparameter normalize has an argument VecNormalize does not take ({exc})") from None
-    noise = {} if settings.algo == "ppo" else {"action_noise": _action_noise(hyperparams)}
+    extra = {} if settings.algo in ON_POLICY else {"action_noise": _action_noise(hyperparams)}
+    if tensorboard is not None:
+        extra["tensorboard_log"] = str(tensorboard)
+    algorithm = algorithm_class(settings.algo)
+
+    def make(kwargs: dict[str, Any]):
+        return algorithm(env=venv, seed=settings.seed, verbose=verbose, device="cpu", **extra, **copy.deepcopy(kwargs))
+
     try:
-        model = algorithm_class(settings.algo)(env=venv, seed=settings.seed, verbose=verbose, device="cpu",
-                                               **noise, **copy.deepcopy(hyperparams.kwargs))
+        model = make(hyperparams.kwargs)
     except Exception as exc:  # whatever SB3 or torch reject: a bad value, not a crash
-        given = ", ".join(f"{k}={v!r}" for k, v in hyperparams.kwargs.items())
-        raise ValueError(f"the hyperparameters do not build a {settings.algo.upper()} model: "
-                         f"{type(exc).__name__}: {exc} (hyperparameters: {given})") from None
+        raise ValueError(_rejected(settings.algo, algorithm.__name__, hyperparams.kwargs, make, exc)) from None
     return Run(settings, hyperparams, base, venv, model)
 
 
+def _rejected(algo: str, label: str, kwargs: dict[str, Any], make, exc: Exception) -> str:
+    """The message for hyperparameters ``kwargs`` that ``make`` (the model's constructor) rejected
+    with ``exc`` (``label``: the algorithm's class name): it names the entry (a key, or a key of a
+    mapping such as ``policy_kwargs``) whose package default builds."""
+    defaults = read_file().get(algo, {})
+
+    def builds(candidate: dict[str, Any]) -> bool:
+        try:
+            make(candidate)
+        except Exception:
+            return False
+        return True
+
+    def reverted(mapping: dict[str, Any], key: str, default: dict[str, Any]) -> dict[str, Any]:
+        changed = dict(mapping)
+        if key in default:
+            changed[key] = default[key]
+        else:
+            del changed[key]
+        return changed
+
+    reason = f"{type(exc).__name__}: {exc}"
+    for key, value in kwargs.items():
+        if (key in defaults and defaults[key] == value) or not builds(reverted(kwargs, key, defaults)):
+            continue
+        name, shown = key, value
+        if isinstance(value, dict):
+            inner = defaults.get(key) if isinstance(defaults.get(key), dict) else {}
+            for sub, sub_value in value.items():
+                if inner.get(sub, object()) != sub_value and builds({**kwargs, key: reverted(value, sub, inner)}):
+                    name, shown = f"{key}[{sub!r}]", sub_value
+                    break
+        return f"hyperparameter {name}={shown!r} does not build a {label} model ({reason})"
+    return f"the hyperparameters do not build a {label} model ({reason})"
+
+
 def learn(run: Run, out: str | Path, *, eval_freq: int | None = None, eval_episodes: int = 5,
-          checkpoint_freq: int = 0, progress: bool = True, threads: int = 1) -> dict[str, Any]:
+          checkpoint_freq: int = 0, progress: bool = True, threads: int = 1,
+          max_time: float | None = None) -> dict[str, Any]:
     """Train ``run`` and write its model folder, curve and summary to ``out`` (see :func:`train`)."""
     import torch
 
     from controllers.rl.agent import RLController
-    from controllers.rl.callbacks import Evaluation, ProgressBar, SaveFolder
+    from controllers.rl.callbacks import Evaluation, ProgressBar, SaveFolder, WallClockLimit
     from controllers.rl.curves import plot, write_csv
     from controllers.rl.evaluation import run_episodes
     from controllers.rl.storage import SavedAgent, save_agent
@@ -152,17 +219,19 @@ def learn(run: Run, out: str | Path, *, eval_freq: int | None = None, eval_episo
                                 lambda: training_env.env_steps,
                                 on_row=lambda rows: write_csv(out, rows), on_best=lambda: save(out / "best"))
         callbacks.append(evaluation)
+    if max_time is not None:
+        callbacks.append(WallClockLimit(max_time))
     if checkpoint_freq > 0:
         callbacks.append(SaveFolder(save, lambda steps: out / "checkpoints" / f"step_{steps}",
                                     every=max(checkpoint_freq // n_envs, 1)))
 
     start = time.perf_counter()
-    model.learn(total_timesteps=hyperparams.n_timesteps, callback=callbacks)
+    model.learn(total_timesteps=hyperparams.n_timesteps, callback=callbacks, tb_log_name=settings.tag)
     wall = time.perf_counter() - start
     save(out)
     eval_time = evaluation.seconds if evaluation is not None else 0.0
     train_time = wall - eval_time
-    summary = {"policy_steps": int(model.num_timesteps), "env_steps": int(training_env.env_steps),
+    summary = {"algo": settings.algo, "policy_steps": int(model.num_timesteps), "env_steps": int(training_env.env_steps),
                "n_envs": n_envs, "hold": settings.hold, "wall_time_s": wall, "eval_time_s": eval_time,
                "train_time_s": train_time, "env_time_s": training_env.env_time,
                "env_share": training_env.env_time / train_time,
@@ -180,13 +249,18 @@ def learn(run: Run, out: str | Path, *, eval_freq: int | None = None, eval_episo
 
 def train(settings: TrainSettings, out: str | Path, *, force: bool = False, eval_freq: int | None = None,
           eval_episodes: int = 5, checkpoint_freq: int = 0, progress: bool = True, verbose: int = 0,
-          threads: int = 1) -> dict[str, Any]:
+          threads: int = 1, tensorboard: str | Path | None = None, max_time: float | None = None) -> dict[str, Any]:
     """Train a policy as ``settings`` say and write its model folder to ``out``.
+
+    The run writes into a hidden folder beside ``out`` (``.NAME.training-XXXX``) and moves its
+    files into ``out`` only when it is done, so an earlier run in ``out`` is kept whole if
+    anything fails (a bad hyperparameter, an interrupted or crashed training).
 
     Args:
         settings: the run.
-        out: output folder; FileExistsError if it holds files, unless ``force``.
-        force: overwrite the files of an earlier run in ``out``.
+        out: output folder; FileExistsError if it holds files, unless ``force``;
+            PermissionError if it cannot be written (checked before any work).
+        force: replace the files of an earlier run in ``out`` (:data:`OUTPUTS`; others stay), on success.
         eval_freq: policy steps between evaluations of the deterministic policy on
             ``eval_episodes`` episodes of the training task, run in lockstep at the env's
             1 ms (seeds ``seed + 10000 + i``); also one at the start and one at the end.
@@ -197,6 +271,11 @@ def train(settings: TrainSettings, out: str | Path, *, force: bool = False, eval
         verbose: Stable-Baselines3 verbosity (0, 1 or 2).
         threads: torch threads (``torch.set_num_threads``); one is the fastest for these
             small networks on a 2-core machine, and does not stall when the cores are shared.
+        tensorboard: folder of TensorBoard logs (Stable-Baselines3's, plus the evaluations'
+            ``eval/mean_tip_error_mm`` and ``eval/sae_m``), in a subfolder named after
+            :attr:`TrainSettings.tag`; None for none.
+        max_time: stop learning after this many seconds of wall time (evaluations included),
+            even if ``n_timesteps`` is not reached; None for no limit.
 
     Returns:
         The summary also written to ``out/training.json``: ``policy_steps``, ``env_steps``
@@ -206,8 +285,21 @@ def train(settings: TrainSettings, out: str | Path, *, force: bool = False, eval
         ``train_time_s``), ``load_average`` (1, 5, 15 min, at the end), the final and best evaluations.
     """
     out = prepare_folder(out, force)
-    return learn(build(settings, verbose=verbose), out, eval_freq=eval_freq, eval_episodes=eval_episodes,
-                 checkpoint_freq=checkpoint_freq, progress=progress, threads=threads)
+    run = build(settings, verbose=verbose, tensorboard=tensorboard)
+    return _learn_into(run, out, eval_freq=eval_freq, eval_episodes=eval_episodes, checkpoint_freq=checkpoint_freq,
+                       progress=progress, threads=threads, max_time=max_time)
+
+
+def _learn_into(run: Run, out: Path, **options) -> dict[str, Any]:
+    """:func:`learn` in a work folder beside ``out``, swapped into ``out`` on success, removed on failure."""
+    work = _work_folder(out)
+    try:
+        summary = learn(run, work, **options)
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+    _swap_in(work, out)
+    return summary
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -253,7 +345,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--hyperparams-file", default=None, help="hyperparameter file (default: the package's)")
     parser.add_argument("--out", default=None,
                         help="output folder (default: results/rl/<algo>[-res-<base>]-<reference>-a<noise>-s<seed>)")
-    parser.add_argument("--force", action="store_true", help="overwrite the output folder of an earlier run")
+    parser.add_argument("--force", action="store_true",
+                        help="replace the files of an earlier run in the output folder, once this run succeeded")
+    parser.add_argument("--tensorboard", default=None, metavar="DIR",
+                        help="write TensorBoard logs (Stable-Baselines3's and the evaluations' tip error and SAE) "
+                             "to DIR (default: none)")
+    parser.add_argument("--max-time", type=float, default=None, metavar="S",
+                        help="stop learning after S seconds of wall time (default: no limit)")
     parser.add_argument("--eval-freq", type=int, default=None,
                         help="policy steps between evaluations, 0 for none (default: a 20th of the run)")
     parser.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation (default: %(default)s)")
@@ -275,6 +373,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name in ("eval_episodes", "threads"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if args.max_time is not None and not (np.isfinite(args.max_time) and args.max_time > 0):
+        parser.error(f"--max-time must be a finite number of seconds > 0, got {args.max_time}")
     try:
         overrides = parse_overrides(args.hyperparams)
         for key, value in (("n_timesteps", args.timesteps), ("n_envs", args.n_envs)):
@@ -290,13 +390,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args.out) if args.out else Path("results") / "rl" / settings.tag
     try:
         prepare_folder(out, args.force)
-        run = build(settings, verbose=args.verbose)
+        if args.tensorboard is not None:
+            prepare_folder(args.tensorboard, force=True)
+        run = build(settings, verbose=args.verbose, tensorboard=args.tensorboard)
     except ImportError as exc:
         parser.exit(1, f"psp3-train: {exc}\n")
-    except (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError) as exc:
+    except (ValueError, OSError) as exc:  # FileNotFoundError, FileExistsError, NotADirectoryError, PermissionError
         parser.error(f"{exc}")
-    summary = learn(run, out, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
-                    checkpoint_freq=args.checkpoint_freq, progress=not args.no_progress, threads=args.threads)
+    summary = _learn_into(run, out, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
+                          checkpoint_freq=args.checkpoint_freq, progress=not args.no_progress, threads=args.threads,
+                          max_time=args.max_time)
     print(f"model folder: {out}  (evaluate with controllers.make('rl:{out}'))")
     load = ", ".join(f"{x:.2f}" for x in summary["load_average"])
     print(f"{summary['policy_steps']} policy steps, {summary['env_steps']} env steps in {summary['wall_time_s']:.1f} s "
