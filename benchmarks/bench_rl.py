@@ -1,4 +1,4 @@
-"""Reinforcement learning benchmarks: training throughput, and tracking trials of psp3-train.
+"""Reinforcement learning benchmarks: training throughput, and algorithms at one wall-clock budget.
 
 Subcommands (results appended to ``benchmarks/results_rl.json``; every figure is stored
 with the machine's load average, read before and after it):
@@ -6,19 +6,19 @@ with the machine's load average, read before and after it):
 - ``throughput``: env steps (1 ms) and policy steps per second of ``psp3-train``'s
   training loop (gradient updates included, no evaluations) for each algorithm at its
   default ``n_envs`` (or ``--n-envs``), median of ``--repeats`` short runs.
-- ``trial``: train one configuration (``--set FIELD=VALUE`` for :class:`TrainSettings`,
-  ``--hyperparams KEY=VALUE`` for the hyperparameter file) on ``--seeds`` training seeds,
-  one after the other, then evaluate each policy through the evaluation harness's
-  one-episode loop (``evaluate.runner.execute``: the 4 s ellipse at 1 ms, alpha = 0,
-  harness seed 0): SAE (m), mean tip error (mm), whether it left the workspace, and the
-  training wall time (each seed is stored as soon as it is done; ``--resume`` evaluates
-  the seeds an interrupted trial trained without training them again). With no
-  ``--set``/``--hyperparams`` it is the default ``psp3-train`` run.
+- ``compare``: each of ``--runs`` (an algorithm at its default hyperparameters, optionally
+  with ``@KEY=VALUE`` overrides) trained for the same wall-clock ``--budget`` on the default
+  task, then evaluated through the evaluation harness's one-episode loop
+  (``evaluate.runner.execute``, 1 ms, alpha = 0, harness seed 0) on the 4 s ellipse (the
+  training path) and the figure-eight (a path it never trained on): SAE (m), mean tip error
+  (mm), whether it left the workspace, policy and env steps, env steps/s.
+  Hyperparameter search is ``psp3-train tune`` (Optuna); the hand-run trials of 0.2.0 are
+  kept in the results file and listed by ``table``.
 - ``baselines``: the zoo's PD, PD with gravity compensation (``pd-g``) and CTC on the
   same episode, at alpha = 0 and 0.25.
-- ``table``: the Markdown table of every trial (for docs/rl.md).
+- ``table``: the Markdown tables of the hand-run trials of 0.2.0 and of the ``compare`` runs (for docs/rl.md).
 
-Run: python benchmarks/bench_rl.py throughput | trial --label NAME [...] | baselines | table
+Run: python benchmarks/bench_rl.py throughput | compare [--runs ...] [--budget S] | baselines | table
 """
 
 from __future__ import annotations
@@ -47,7 +47,8 @@ def load() -> list[float]:
 
 
 def results() -> dict:
-    return json.loads(RESULTS.read_text()) if RESULTS.exists() else {"throughput": [], "trials": [], "baselines": []}
+    data = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+    return {"throughput": [], "trials": [], "baselines": [], "compare": [], "studies": []} | data
 
 
 def store(section: str, record: dict) -> None:
@@ -81,52 +82,39 @@ def throughput(args) -> None:
               f"load {runs[0]['load_before']} -> {runs[-1]['load_after']})", flush=True)
 
 
-def harness(controller: str, out: Path, noise: float = 0.0) -> dict:
-    """The harness's record of ``controller`` on the 4 s ellipse, seed 0, at ``noise`` alpha."""
-    record = execute(RunSpec.make(controller, None, noise, 0), out)
+def harness(controller: str, out: Path, noise: float = 0.0, reference: str = "ellipse") -> dict:
+    """The harness's record of ``controller`` on the 4 s ``reference``, seed 0, at ``noise`` alpha."""
+    record = execute(RunSpec.make(controller, None, noise, 0, reference=reference), out)
     if record["status"] != "ok":
         raise RuntimeError(f"evaluation of {controller} failed:\n{record['error']}")
     return {k: record[k] for k in ("sae", "mean_tip_error_mm", "max_tip_error_mm", "terminated", "steps")}
 
 
-def store_trial(record: dict) -> None:
-    """Put ``record`` in the results, replacing the seeds it has of an earlier record with its label."""
-    data = results()
-    earlier = next((t for t in data["trials"] if t["label"] == record["label"]), None)
-    if earlier is None:
-        data["trials"].append(record)
-    else:
-        seeds = {s["seed"]: s for s in earlier["seeds"]} | {s["seed"]: s for s in record["seeds"]}
-        earlier.update(record, seeds=[seeds[k] for k in sorted(seeds)])
-    RESULTS.write_text(json.dumps(data, indent=1) + "\n")
-
-
-def trial(args) -> None:
-    fields = parse_overrides(args.set)
-    overrides = parse_overrides(args.hyperparams)
-    out = Path(args.out) / args.label
-    record = {"label": args.label, "note": args.note, "settings": fields, "hyperparams": overrides,
-              "train_settings": TrainSettings(**fields).to_dict(),
-              "resolved": resolve(TrainSettings(**fields).algo, overrides).to_dict(), "seeds": [],
-              "time": time.strftime("%Y-%m-%d %H:%M")}
-    for seed in (int(s) for s in args.seeds.split(",")):
-        folder = out / f"s{seed}"
-        settings = TrainSettings(seed=seed, hyperparams=overrides, **fields)
+def compare(args) -> None:
+    """Each algorithm at its default hyperparameters for the same wall-clock budget on the default task."""
+    out = Path(args.out) / "compare"
+    for run in args.runs.split(","):
+        algo, *items = run.split("@")
+        overrides = parse_overrides(items)
+        folder = out / f"{run.replace('@', '-').replace('=', '')}-s{args.seed}"
+        settings = TrainSettings(algo=algo, seed=args.seed, hyperparams={**overrides, "n_timesteps": 10**9})
         before = load()
-        if args.resume and (folder / "training.json").is_file():  # trained by an interrupted trial
-            summary = json.loads((folder / "training.json").read_text())
-            before = summary["load_average"]
-        else:
-            summary = train(settings, folder, force=True, progress=False)
-        row = {"seed": seed, "wall_time_s": round(summary["wall_time_s"], 1),
-               "env_steps_per_s": round(summary["env_steps_per_s"]), "policy_steps": summary["policy_steps"],
-               "load_before": before, "load_after": summary["load_average"],
-               "final": harness(f"rl:{folder}", out / "eval"), "best": harness(f"rl:{folder / 'best'}", out / "eval")}
-        record["seeds"].append(row)
-        store_trial(record)
-        print(f"{args.label} seed {seed}: {row['wall_time_s']:.0f} s, final {row['final']['mean_tip_error_mm']:.2f} mm "
-              f"(SAE {row['final']['sae']:.3f} m{', LEFT THE WORKSPACE' if row['final']['terminated'] else ''}), "
-              f"best {row['best']['mean_tip_error_mm']:.2f} mm; load {before} -> {row['load_after']}", flush=True)
+        summary = train(settings, folder, force=True, eval_freq=0, progress=False, max_time=args.budget)
+        record = {"run": run, "algo": algo, "seed": args.seed, "budget_s": args.budget,
+                  "time": time.strftime("%Y-%m-%d %H:%M"),
+                  "hyperparams": resolve(algo, overrides).to_dict() | {"n_timesteps": summary["policy_steps"]},
+                  **{k: summary[k] for k in ("policy_steps", "env_steps", "wall_time_s", "env_steps_per_s",
+                                             "policy_steps_per_s", "n_envs")},
+                  "load_before": before, "load_after": load(),
+                  "ellipse": harness(f"rl:{folder}", out / "eval"),
+                  "figure-eight": harness(f"rl:{folder}", out / "eval", reference="figure-eight")}
+        store("compare", record)
+        print(f"{run}: {record['policy_steps']} policy steps in {record['wall_time_s']:.0f} s "
+              f"({record['env_steps_per_s']:.0f} env steps/s), ellipse {record['ellipse']['mean_tip_error_mm']:.2f} mm"
+              f"{' LEFT THE WORKSPACE' if record['ellipse']['terminated'] else ''}, figure-eight "
+              f"{record['figure-eight']['mean_tip_error_mm']:.2f} mm"
+              f"{' LEFT THE WORKSPACE' if record['figure-eight']['terminated'] else ''}; load {before} -> "
+              f"{record['load_after']}", flush=True)
 
 
 def baselines(args) -> None:
@@ -176,15 +164,13 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE")
     p.set_defaults(run=throughput)
-    p = sub.add_parser("trial")
-    p.add_argument("--label", required=True)
-    p.add_argument("--note", default="")
-    p.add_argument("--seeds", default="0,1,2,3,4")
-    p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="TrainSettings fields")
-    p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE")
+    p = sub.add_parser("compare")
+    p.add_argument("--runs", default="ppo,recurrent-ppo,tqc,crossq",
+                   help="algorithms, each optionally with @KEY=VALUE hyperparameter overrides (tqc@gradient_steps=4)")
+    p.add_argument("--budget", type=float, default=180.0, help="wall-clock seconds of training per algorithm")
+    p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="results/bench_rl")
-    p.add_argument("--resume", action="store_true", help="evaluate, not retrain, the seeds already trained in --out")
-    p.set_defaults(run=trial)
+    p.set_defaults(run=compare)
     p = sub.add_parser("baselines")
     p.add_argument("--out", default="results/bench_rl")
     p.set_defaults(run=baselines)

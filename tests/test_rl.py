@@ -763,3 +763,22 @@ def test_episode_start_restarts_only_the_flagged_rows(folder, request):
     np.testing.assert_array_equal(forces[23:, 1], reference[:17])
     with pytest.raises(ValueError, match=r"episode_start must hold one flag per row \(2\), got 3"):
         batch.predict(rows, episode_start=np.array([True, False, False]))
+
+
+def test_tensorboard_logs_hold_sb3_scalars_and_the_learning_curve(tmp_path, capsys):
+    event_accumulator = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
+    out, logs = tmp_path / "ppo", tmp_path / "tb"
+    assert main(cli_ppo(out, "--tensorboard", str(logs))) == 0
+    runs = [p for p in logs.iterdir() if p.is_dir()]
+    assert [p.name for p in runs] == [f"{TrainSettings(duration=DURATION).tag}_1"]  # SB3's run folder: tag_N
+    events = event_accumulator.EventAccumulator(str(runs[0]))
+    events.Reload()
+    scalars = events.Tags()["scalars"]
+    assert {"train/loss", "train/policy_gradient_loss", "time/fps"} <= set(scalars)  # SB3's own
+    with open(out / "learning_curve.csv") as fh:
+        curve = list(csv.DictReader(fh))
+    for tag, column in (("eval/mean_tip_error_mm", "mean_tip_error_mm"), ("eval/sae_m", "sae_m")):
+        logged = events.Scalars(tag)
+        assert [e.step for e in logged] == [int(row["policy_steps"]) for row in curve]
+        np.testing.assert_allclose([e.value for e in logged], [float(row[column]) for row in curve], rtol=1e-6)
+    assert not any(p.name.startswith(".ppo.training-") for p in tmp_path.iterdir())
