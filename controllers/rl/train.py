@@ -302,13 +302,10 @@ def _learn_into(run: Run, out: Path, **options) -> dict[str, Any]:
     return summary
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The ``psp3-train`` argument parser."""
-    parser = argparse.ArgumentParser(
-        prog="psp3-train", description="Train a Stable-Baselines3 policy (or a residual on a zoo controller) "
-                                       "on PSP3-v0 and write a model folder for controllers.make('rl:PATH').")
+def add_task_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of a run's :class:`TrainSettings` (read back with :func:`task_settings`),
+    shared by ``psp3-train`` and ``psp3-train tune``."""
     d = TrainSettings()
-    parser.add_argument("--version", action="version", version=f"psp3 {psp3_gym.__version__}")
     parser.add_argument("--algo", choices=ALGORITHMS, default=d.algo, help="algorithm (default: %(default)s)")
     parser.add_argument("--noise", type=float, default=d.noise,
                         help="Eq. 17 model noise alpha of the training env, in [0, 1] (default: %(default)s)")
@@ -343,6 +340,29 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--hyperparams", nargs="+", default=[], metavar="KEY=VALUE",
                         help="override entries of the hyperparameter file, e.g. learning_rate=1e-3 batch_size=128")
     parser.add_argument("--hyperparams-file", default=None, help="hyperparameter file (default: the package's)")
+
+
+def task_settings(args: argparse.Namespace) -> TrainSettings:
+    """The :class:`TrainSettings` of the options of :func:`add_task_arguments`; ValueError naming a bad one."""
+    overrides = parse_overrides(args.hyperparams)
+    for key, value in (("n_timesteps", args.timesteps), ("n_envs", args.n_envs)):
+        if value is not None:
+            overrides[key] = value
+    return TrainSettings(algo=args.algo, noise=args.noise, reference=args.reference, duration=args.duration,
+                         initial_error=args.initial_error, model_error=args.model_error, payload=args.payload,
+                         control_period=args.control_period, residual=args.residual, action_scale=args.action_scale,
+                         termination_penalty=args.termination_penalty, seed=args.seed, hyperparams=overrides,
+                         hyperparams_file=args.hyperparams_file)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``psp3-train`` argument parser."""
+    parser = argparse.ArgumentParser(
+        prog="psp3-train", description="Train a Stable-Baselines3 or SB3-contrib policy (or a residual on a zoo "
+                                       "controller) on PSP3-v0 and write a model folder for controllers.make('rl:PATH'). "
+                                       "'psp3-train tune ...' searches hyperparameters with Optuna (psp3-train tune -h).")
+    parser.add_argument("--version", action="version", version=f"psp3 {psp3_gym.__version__}")
+    add_task_arguments(parser)
     parser.add_argument("--out", default=None,
                         help="output folder (default: results/rl/<algo>[-res-<base>]-<reference>-a<noise>-s<seed>)")
     parser.add_argument("--force", action="store_true",
@@ -364,7 +384,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``psp3-train``; bad arguments exit with status 2 before any training."""
+    """Entry point of ``psp3-train`` (``psp3-train tune ...``: :func:`controllers.rl.tune.main`);
+    bad arguments exit with status 2 before any training."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["tune"]:
+        from controllers.rl.tune import main as tune
+
+        return tune(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     for name in ("eval_freq", "checkpoint_freq"):
@@ -376,15 +402,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.max_time is not None and not (np.isfinite(args.max_time) and args.max_time > 0):
         parser.error(f"--max-time must be a finite number of seconds > 0, got {args.max_time}")
     try:
-        overrides = parse_overrides(args.hyperparams)
-        for key, value in (("n_timesteps", args.timesteps), ("n_envs", args.n_envs)):
-            if value is not None:
-                overrides[key] = value
-        settings = TrainSettings(algo=args.algo, noise=args.noise, reference=args.reference, duration=args.duration,
-                                 initial_error=args.initial_error, model_error=args.model_error, payload=args.payload,
-                                 control_period=args.control_period, residual=args.residual,
-                                 action_scale=args.action_scale, termination_penalty=args.termination_penalty,
-                                 seed=args.seed, hyperparams=overrides, hyperparams_file=args.hyperparams_file)
+        settings = task_settings(args)
     except ValueError as exc:
         parser.error(f"{exc}")
     out = Path(args.out) if args.out else Path("results") / "rl" / settings.tag

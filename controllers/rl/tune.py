@@ -1,0 +1,472 @@
+"""Hyperparameter search with Optuna: ``psp3-train tune``.
+
+Example::
+
+    psp3-train tune --trials 10 --timesteps 400000 --out results/tune/ppo
+    psp3-train tune --algo tqc --storage journal:/shared/tqc.log --study tqc --trials 20   # on every machine
+
+A study samples hyperparameters from the algorithm's entry of a search-space file
+(``search_space.yml``, a package resource; ``--search-space FILE``), trains each trial's
+policy on the task of the ``psp3-train`` options (the hyperparameter file's entry, updated by
+``--hyperparams`` and then by the sampled values) and scores it on evaluation episodes on
+paths it did not train on (:attr:`TuneSettings.eval_references`). The score, minimised, is
+the mean over those episodes of the mean tip error (mm) over the whole reference, where every
+1 ms step after leaving the workspace counts as ``termination_penalty`` mm (the training
+env's crash penalty): a policy that crashes early cannot look good.
+The intermediate evaluations of each trial are reported to Optuna, whose median pruner stops
+trials that are worse than the median of earlier ones at the same step.
+
+The output folder gets ``study.db`` (the default SQLite storage), ``trials/trial_N/`` (each
+completed trial's model folder, loadable as ``rl:PATH``), ``best_hyperparams.yml`` (the best
+trial's hyperparameters, as ``psp3-train --hyperparams-file`` takes them), ``trials.csv`` and
+``trials.md`` (one row per trial of the study), ``history.png`` and ``intermediate.png``
+(Optuna's matplotlib plots of the values and of the learning curves) and ``study.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import dataclasses
+import importlib.resources
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import psp3_gym
+from controllers.rl.hyperparams import OWN_KEYS, constructor_keys, read_file, resolve
+from controllers.rl.settings import TrainSettings
+from psp3_gym.validation import integer, number
+
+SEARCH_SPACE_FILE = importlib.resources.files("controllers.rl") / "search_space.yml"
+"""The package's search spaces (a package resource)."""
+
+EVAL_REFERENCES = ("figure-eight", "random-1", "random-2")
+"""The default evaluation paths of a trial (the training reference, if among them, is left out)."""
+
+TYPES = ("float", "int", "categorical")
+"""Distribution types of a search-space entry."""
+
+STUDY_FILE = "study.db"
+BEST_FILE = "best_hyperparams.yml"
+
+
+@dataclass(frozen=True)
+class TuneSettings:
+    """How a study searches (the task is a :class:`TrainSettings`).
+
+    Args:
+        trials: trials this command adds to the study, >= 1.
+        timeout: stop starting trials after this many seconds (None: no limit).
+        jobs: worker processes, each adding its share of ``trials`` to the one study, >= 1.
+        seed: seed of the sampler (worker ``i`` uses ``seed + i``); the training seed is the task's.
+        eval_references: the evaluation paths of a trial: reference names, none the training one's.
+        eval_episodes: episodes per evaluation path (seeds ``task seed + 10000 + i``), >= 1.
+        evaluations: intermediate evaluations of a trial (reported to the pruner), >= 1.
+        startup_trials: trials before the pruner prunes and the sampler stops sampling at random, >= 0.
+        search_space: the search-space file (None: the package's).
+    """
+
+    trials: int = 10
+    timeout: float | None = None
+    jobs: int = 1
+    seed: int = 0
+    eval_references: tuple[str, ...] | None = None
+    eval_episodes: int = 2
+    evaluations: int = 5
+    startup_trials: int = 4
+    search_space: str | None = None
+
+    def __post_init__(self):
+        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen dataclass)
+        for name, low in (("trials", 1), ("jobs", 1), ("seed", 0), ("eval_episodes", 1), ("evaluations", 1),
+                          ("startup_trials", 0)):
+            set_(name, integer(name, getattr(self, name), low))
+        if self.timeout is not None:
+            set_("timeout", number("timeout", self.timeout, 0.0, low_open=True))
+        if self.eval_references is not None:
+            set_("eval_references", tuple(self.eval_references))
+
+    def references(self, task: TrainSettings) -> tuple[str, ...]:
+        """The evaluation paths for ``task``; ValueError if one is unknown or the training reference."""
+        references = self.eval_references
+        if references is None:
+            references = tuple(r for r in EVAL_REFERENCES if r != task.reference)
+        if not references:
+            raise ValueError("eval_references must name at least one reference")
+        for name in references:
+            if name == task.reference:
+                raise ValueError(f"eval_references must be paths other than the training reference {task.reference!r}")
+            dataclasses.replace(task, reference=name)  # ValueError naming an unknown reference
+        return references
+
+
+def read_search_space(algo: str, path: str | Path | None = None) -> dict[str, dict[str, Any]]:
+    """``algo``'s entry of the search-space file ``path`` (default :data:`SEARCH_SPACE_FILE`), checked.
+
+    ValueError naming the file, the key and what is accepted for an unknown algorithm or
+    hyperparameter, a bad distribution type or bounds.
+    """
+    source = path or SEARCH_SPACE_FILE
+    entries = read_file(source)
+    if algo not in entries:
+        raise ValueError(f"search space {source} has no entry for {algo!r}; it has {', '.join(entries)}")
+    accepted = OWN_KEYS + tuple(constructor_keys(algo))
+    space = entries[algo]
+    for key, spec in space.items():
+        where = f"search space {source}, {algo}.{key}"
+        top, _, sub = key.partition(".")
+        if top not in accepted:
+            raise ValueError(f"{where}: unknown hyperparameter {top!r} for {algo}; accepted: {', '.join(accepted)}")
+        if sub and "." in sub:
+            raise ValueError(f"{where}: only one level of KEY.SUBKEY is supported")
+        if not isinstance(spec, dict) or spec.get("type") not in TYPES:
+            raise ValueError(f"{where}: must be a mapping with type one of {', '.join(TYPES)}, got {spec!r}")
+        extra = set(spec) - ({"type", "choices"} if spec["type"] == "categorical" else {"type", "low", "high", "log"})
+        if extra:
+            raise ValueError(f"{where}: unknown field(s) {', '.join(sorted(extra))}")
+        if spec["type"] == "categorical":
+            if not isinstance(spec.get("choices"), list) or not spec["choices"]:
+                raise ValueError(f"{where}: choices must be a non-empty list, got {spec.get('choices')!r}")
+            continue
+        kind = (lambda name, v: integer(name, v, -sys.maxsize)) if spec["type"] == "int" else number
+        low = kind(f"{where}: low", spec.get("low"))
+        high = kind(f"{where}: high", spec.get("high"))
+        if not low < high:
+            raise ValueError(f"{where}: low must be < high, got {low!r} and {high!r}")
+        if not isinstance(spec.get("log", False), bool) or (spec.get("log") and low <= 0):
+            raise ValueError(f"{where}: log must be true or false, and true only for low > 0")
+    return space
+
+
+def _plain(choices: list) -> bool:
+    return all(c is None or isinstance(c, bool | int | float | str) for c in choices)
+
+
+def sample(trial, space: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """One value per key of ``space`` from ``trial`` (an ``optuna.Trial``); list or mapping
+    choices are sampled by their JSON text."""
+    values = {}
+    for key, spec in space.items():
+        if spec["type"] == "float":
+            values[key] = trial.suggest_float(key, spec["low"], spec["high"], log=spec.get("log", False))
+        elif spec["type"] == "int":
+            values[key] = trial.suggest_int(key, spec["low"], spec["high"], log=spec.get("log", False))
+        elif _plain(spec["choices"]):
+            values[key] = trial.suggest_categorical(key, spec["choices"])
+        else:
+            values[key] = json.loads(trial.suggest_categorical(key, [json.dumps(c) for c in spec["choices"]]))
+    return values
+
+
+def overrides_of(task: TrainSettings, values: dict[str, Any]) -> dict[str, Any]:
+    """The task's ``hyperparams`` updated with sampled ``values`` (``KEY.SUBKEY`` set inside the
+    mapping ``KEY`` of the overrides, or else of the hyperparameter file)."""
+    entry = read_file(task.hyperparams_file).get(task.algo, {})
+    overrides = copy.deepcopy(task.hyperparams)
+    for key, value in values.items():
+        top, _, sub = key.partition(".")
+        if not sub:
+            overrides[top] = value
+            continue
+        mapping = overrides.get(top, entry.get(top))
+        overrides[top] = {**(mapping if isinstance(mapping, dict) else {}), sub: value}
+    return overrides
+
+
+def crash_scored_error_mm(episodes, max_steps: int, termination_penalty: float) -> np.ndarray:
+    """Per episode: the mean tip error (mm) over all ``max_steps`` steps of the reference, a step
+    after leaving the workspace counting as ``termination_penalty`` mm."""
+    left = max_steps - np.asarray(episodes.steps)
+    return (np.asarray(episodes.sae) * 1e3 + termination_penalty * left) / max_steps
+
+
+def open_storage(url: str):
+    """The Optuna storage of ``url``: an RDB URL (``sqlite:///FILE``, ``postgresql://...``,
+    ``mysql://...``) or ``journal:FILE`` (a journal file, e.g. on a shared file system).
+
+    ValueError naming the URL if it is neither or cannot be opened.
+    """
+    import optuna
+
+    if not isinstance(url, str) or not url:
+        raise ValueError(f"storage must be an Optuna storage URL, got {url!r}")
+    if url.startswith("journal:"):
+        from optuna.storages.journal import JournalFileBackend, JournalStorage
+
+        path = Path(url[len("journal:"):])
+        if not path.name or not path.parent.is_dir():
+            raise ValueError(f"storage {url!r}: journal:FILE needs a file in an existing folder")
+        return JournalStorage(JournalFileBackend(str(path)))
+    if "://" not in url:
+        raise ValueError(f"storage must be an RDB URL (sqlite:///FILE, postgresql://..., mysql://...) or "
+                         f"journal:FILE, got {url!r}")
+    try:
+        return optuna.storages.RDBStorage(url)
+    except Exception as exc:
+        raise ValueError(f"storage {url!r} cannot be opened ({type(exc).__name__}: {exc})") from None
+
+
+def study_attributes(task: TrainSettings, tune: TuneSettings) -> dict[str, Any]:
+    """What a study's values depend on (stored with the study and checked when it is joined)."""
+    return {"task": {**task.to_dict(), "hyperparams_file": task.hyperparams_file},
+            "search_space": read_search_space(task.algo, tune.search_space),
+            "evaluation": {"references": list(tune.references(task)), "episodes": tune.eval_episodes,
+                           "evaluations": tune.evaluations}}
+
+
+def open_study(name: str, storage, task: TrainSettings, tune: TuneSettings, sampler_seed: int):
+    """Create the study ``name`` in ``storage`` or join it; ValueError naming what differs if it
+    was created with another task, search space or evaluation."""
+    import optuna
+
+    wanted = json.loads(json.dumps(study_attributes(task, tune)))
+    sampler = optuna.samplers.TPESampler(seed=sampler_seed, n_startup_trials=tune.startup_trials)
+    pruner = optuna.pruners.MedianPruner(n_startup_trials=tune.startup_trials, n_warmup_steps=0)
+    study = optuna.create_study(study_name=name, storage=storage, direction="minimize", sampler=sampler, pruner=pruner,
+                                load_if_exists=True)
+    stored = study.user_attrs
+    if not stored:
+        for key, value in wanted.items():
+            study.set_user_attr(key, value)
+        return study
+    for key, value in wanted.items():
+        if stored.get(key) != value:
+            theirs, ours = stored.get(key) or {}, value
+            keys = sorted(k for k in set(theirs) | set(ours) if theirs.get(k) != ours.get(k))
+            raise ValueError(f"study {name!r} was created with a different {key.replace('_', ' ')} "
+                             f"(differs in {', '.join(keys)}); use another --study or the same settings")
+    return study
+
+
+def objective(trial, task: TrainSettings, tune: TuneSettings, out: Path, threads: int = 1) -> float:
+    """Train and score one trial (see the module docstring); its model folder goes to ``out/trials/trial_N``."""
+    import optuna
+    import torch
+
+    from controllers.rl.agent import RLController
+    from controllers.rl.callbacks import Evaluation
+    from controllers.rl.evaluation import run_episodes
+    from controllers.rl.storage import SavedAgent, save_agent
+    from controllers.rl.train import EVAL_SEED_OFFSET, build
+
+    torch.set_num_threads(threads)
+    try:
+        settings = dataclasses.replace(task, hyperparams=overrides_of(task, sample(trial, read_search_space(
+            task.algo, tune.search_space))))
+        run = build(settings)
+        trial.set_user_attr("hyperparams", json.loads(json.dumps(run.hyperparams.to_dict())))
+        model, folder = run.model, out / "trials" / f"trial_{trial.number}"
+        policy = RLController(SavedAgent(folder, model, model.get_vec_normalize_env(), settings, run.base, {}))
+        sims = [dataclasses.replace(settings, reference=r).make_simulation(tune.eval_episodes)
+                for r in tune.references(task)]
+        seeds = [settings.seed + EVAL_SEED_OFFSET + i for i in range(tune.eval_episodes)]
+        scores: list[float] = []
+
+        def evaluate():
+            per_path = [run_episodes(policy, sim, seeds) for sim in sims]
+            errors = [crash_scored_error_mm(e, sim.max_steps, settings.termination_penalty)
+                      for e, sim in zip(per_path, sims, strict=True)]
+            scores.append(float(np.mean(np.concatenate(errors))))
+            return type(per_path[0])(*(np.concatenate([getattr(e, f.name) for e in per_path])
+                                       for f in dataclasses.fields(per_path[0])))
+
+        def report(rows):
+            value, steps = scores[-1], rows[-1]["policy_steps"]
+            if not math.isfinite(value):
+                raise ValueError(f"the evaluation at {steps} policy steps gave {value}")
+            if steps == 0:  # the untrained policy: the same in every trial of one seed, and it would be
+                return      # the "best so far" the median pruner compares
+            trial.report(value, steps)
+            if trial.should_prune():
+                raise optuna.TrialPruned(f"pruned at {steps} policy steps: {value:.4g} mm")
+
+        n = run.hyperparams.n_timesteps
+        callback = Evaluation(evaluate, max(n // tune.evaluations, 1), n, lambda: run.venv.unwrapped.env_steps,
+                              on_row=report, on_best=lambda: None)
+        start = time.perf_counter()
+        model.learn(total_timesteps=n, callback=[callback])
+        wall = time.perf_counter() - start
+        save_agent(folder, model, model.get_vec_normalize_env(), settings, run.hyperparams, run.base)
+        trial.set_user_attr("wall_time_s", round(wall, 2))
+        trial.set_user_attr("env_steps_per_s", round(run.venv.unwrapped.env_steps / (wall - callback.seconds)))
+        trial.set_user_attr("crashed", callback.rows[-1]["crashed"])
+        return scores[-1]
+    except optuna.TrialPruned:
+        raise
+    except Exception as exc:  # recorded as a failed trial with its reason; the study goes on
+        first_line = (str(exc).splitlines() or [""])[0]  # torch appends whole tensors
+        trial.set_user_attr("fail_reason", f"{type(exc).__name__}: {first_line}"[:500])
+        raise
+
+
+def optimize(study, task: TrainSettings, tune: TuneSettings, out: Path, trials: int, threads: int = 1) -> None:
+    """Add ``trials`` trials to ``study`` in this process (fewer if ``tune.timeout`` passes)."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study.optimize(lambda trial: objective(trial, task, tune, out, threads), n_trials=trials, timeout=tune.timeout,
+                   catch=(Exception,), gc_after_trial=True)
+
+
+def _rows(study) -> list[dict[str, Any]]:
+    """One row per trial: number, state, value, last reported step, wall time, the sampled values, the failure."""
+    rows = []
+    for t in study.get_trials(deepcopy=False):
+        steps = max(t.intermediate_values) if t.intermediate_values else None
+        duration = t.duration.total_seconds() if t.duration is not None else None
+        rows.append({"number": t.number, "state": t.state.name, "value_mm": t.value, "last_step": steps,
+                     "duration_s": None if duration is None else round(duration, 1),
+                     **{k: json.dumps(v) if isinstance(v, list | dict) else v for k, v in t.params.items()},
+                     "fail_reason": t.user_attrs.get("fail_reason", "")})
+    return rows
+
+
+def write_outputs(study, task: TrainSettings, out: Path, wall_time: float) -> dict[str, Any]:
+    """``best_hyperparams.yml``, ``trials.csv``, ``trials.md``, the two plots and ``study.json`` in ``out``."""
+    import yaml
+    from optuna.trial import TrialState
+
+    rows = _rows(study)
+    columns = list(dict.fromkeys(k for row in rows for k in row))
+    with open(out / "trials.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows(rows)
+    cell = lambda v: "" if v is None else f"{v:.4g}" if isinstance(v, float) else str(v)  # noqa: E731
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(cell(row.get(c)).replace("|", "/") for c in columns) + " |" for row in rows]
+    (out / "trials.md").write_text("\n".join(lines) + "\n")
+    counts = {state.name.lower(): len(study.get_trials(deepcopy=False, states=(state,)))
+              for state in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)}
+    summary: dict[str, Any] = {"study": study.study_name, "algo": task.algo, "trials": len(rows), **counts,
+                               "wall_time_s": round(wall_time, 1), "load_average": list(os.getloadavg()),
+                               "cpu_count": os.cpu_count()}
+    if counts["complete"]:
+        best = study.best_trial
+        (out / BEST_FILE).write_text(
+            f"# psp3-train tune: best of {len(rows)} trials of study {study.study_name!r} (trial {best.number}, "
+            f"{best.value:.4g} mm on the evaluation paths)\n" +
+            yaml.safe_dump({task.algo: best.user_attrs["hyperparams"]}, sort_keys=False))
+        summary.update(best_trial=best.number, best_value_mm=best.value, best_params=best.params,
+                       best_folder=str(out / "trials" / f"trial_{best.number}"))
+        _plots(study, out)
+    (out / "study.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _plots(study, out: Path) -> None:
+    """Optuna's matplotlib plots of the trial values and of the intermediate (learning-curve) values."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from optuna.visualization import matplotlib as vis
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Optuna marks its matplotlib plots experimental
+        for name, plot in (("history.png", vis.plot_optimization_history), ("intermediate.png",
+                                                                            vis.plot_intermediate_values)):
+            axes = plot(study)
+            axes.set_ylabel(f"{axes.get_ylabel()} (mm, evaluation paths)")
+            axes.figure.savefig(out / name, dpi=100, bbox_inches="tight")
+            plt.close(axes.figure)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``psp3-train tune`` argument parser."""
+    from controllers.rl.train import add_task_arguments
+
+    parser = argparse.ArgumentParser(
+        prog="psp3-train tune", description="Search the hyperparameters of a psp3-train run with Optuna: each trial "
+                                            "trains a policy and is scored on paths it did not train on.")
+    parser.add_argument("--version", action="version", version=f"psp3 {psp3_gym.__version__}")
+    add_task_arguments(parser)
+    d = TuneSettings()
+    parser.add_argument("--search-space", default=None, help="search-space file (default: the package's)")
+    parser.add_argument("--trials", type=int, default=d.trials, help="trials to add to the study (default: %(default)s)")
+    parser.add_argument("--timeout", type=float, default=None, help="stop starting trials after S seconds")
+    parser.add_argument("--jobs", type=int, default=d.jobs,
+                        help="worker processes sharing the trials, on one study (default: %(default)s)")
+    parser.add_argument("--storage", default=None,
+                        help="Optuna storage: an RDB URL or journal:FILE (default: sqlite:///OUT/study.db)")
+    parser.add_argument("--study", default=None, help="study name (default: tune-<run tag>)")
+    parser.add_argument("--eval-references", default=None,
+                        help="comma-separated evaluation paths (default: figure-eight,random-1,random-2 "
+                             "without the training reference)")
+    parser.add_argument("--eval-episodes", type=int, default=d.eval_episodes,
+                        help="episodes per evaluation path (default: %(default)s)")
+    parser.add_argument("--evaluations", type=int, default=d.evaluations,
+                        help="intermediate evaluations per trial, for pruning (default: %(default)s)")
+    parser.add_argument("--startup-trials", type=int, default=d.startup_trials,
+                        help="trials before pruning and model-based sampling start (default: %(default)s)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads per process (default: %(default)s)")
+    parser.add_argument("--out", default=None, help="output folder (default: results/tune/<run tag>)")
+    parser.add_argument("--worker", type=int, default=None, help=argparse.SUPPRESS)  # a --jobs worker's index
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``psp3-train tune``; bad arguments exit with status 2 before any trial."""
+    from controllers.rl import require_sb3
+    from controllers.rl.train import prepare_folder, task_settings
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        require_sb3()
+        import optuna  # noqa: F401 (the tune extra)
+    except ImportError as exc:
+        parser.exit(1, f"psp3-train tune: {exc}; Optuna is part of the rl extra\n")
+    try:
+        task = task_settings(args)
+        references = None if args.eval_references is None else tuple(args.eval_references.split(","))
+        tune = TuneSettings(trials=args.trials, timeout=args.timeout, jobs=args.jobs, seed=args.seed,
+                            eval_references=references, eval_episodes=args.eval_episodes, evaluations=args.evaluations,
+                            startup_trials=args.startup_trials, search_space=args.search_space)
+        integer("threads", args.threads, 1)
+        out = Path(args.out) if args.out else Path("results") / "tune" / task.tag
+        prepare_folder(out, force=True)
+        out.mkdir(parents=True, exist_ok=True)
+        resolve(task.algo, task.hyperparams, task.hyperparams_file)
+        storage_url = args.storage or f"sqlite:///{out.resolve() / STUDY_FILE}"
+        name = args.study or f"tune-{task.tag}"
+        worker = args.worker or 0
+        study = open_study(name, open_storage(storage_url), task, tune, sampler_seed=tune.seed + worker)
+    except (ValueError, OSError) as exc:
+        parser.error(f"{exc}")
+    start = time.perf_counter()
+    if args.worker is not None:
+        optimize(study, task, tune, out, tune.trials, args.threads)
+        return 0
+    shares = [tune.trials // tune.jobs + (i < tune.trials % tune.jobs) for i in range(tune.jobs)]
+    argv = list(sys.argv[1:] if argv is None else argv)
+    workers = [subprocess.Popen([sys.executable, "-m", "controllers.rl.tune", *argv, "--storage", storage_url,
+                                 "--study", name, "--out", str(out), "--trials", str(share), "--jobs", "1",
+                                 "--worker", str(i)]) for i, share in enumerate(shares[1:], start=1) if share]
+    optimize(study, task, tune, out, shares[0], args.threads)
+    failed = [w.args for w in workers if w.wait() != 0]
+    summary = write_outputs(study, task, out, time.perf_counter() - start)
+    print(f"study {name!r} in {storage_url}: {summary['trials']} trials ({summary['complete']} complete, "
+          f"{summary['pruned']} pruned, {summary['fail']} failed) in {summary['wall_time_s']:.0f} s; outputs in {out}")
+    if "best_trial" in summary:
+        print(f"best: trial {summary['best_trial']}, {summary['best_value_mm']:.4g} mm on {', '.join(tune.references(task))}"
+              f"; hyperparameters in {out / BEST_FILE} (psp3-train --hyperparams-file {out / BEST_FILE})")
+    if failed:
+        print(f"psp3-train tune: {len(failed)} worker process(es) failed", file=sys.stderr)
+    return 0 if "best_trial" in summary and not failed else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,264 @@
+"""``psp3-train tune``: search spaces, the trial score, studies shared by processes, outputs, bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("optuna")
+pytest.importorskip("yaml")
+
+import optuna
+import yaml
+
+import controllers
+from controllers.rl.evaluation import Episodes, run_episodes
+from controllers.rl.hyperparams import resolve
+from controllers.rl.settings import ALGORITHMS, TrainSettings
+from controllers.rl.train import EVAL_SEED_OFFSET, build
+from controllers.rl.train import main as train_main
+from controllers.rl.tune import (
+    SEARCH_SPACE_FILE,
+    TuneSettings,
+    crash_scored_error_mm,
+    open_storage,
+    overrides_of,
+    read_search_space,
+)
+
+DURATION = 0.05
+TASK = ["--duration", str(DURATION), "--control-period", "0.01", "--timesteps", "64", "--n-envs", "2",
+        "--hyperparams", "n_steps=16", "batch_size=16", "policy_kwargs={'net_arch': [8]}"]
+SPACE = {"ppo": {"learning_rate": {"type": "float", "low": 1.0e-4, "high": 1.0e-2, "log": True},
+                 "n_epochs": {"type": "int", "low": 1, "high": 3},
+                 "policy_kwargs.net_arch": {"type": "categorical", "choices": [[8], [16, 16]]}}}
+
+
+def space_file(folder: Path, space: dict = SPACE, name: str = "space.yml") -> str:
+    path = folder / name
+    path.write_text(yaml.safe_dump(space))
+    return str(path)
+
+
+def tune_argv(out: Path, space: str, *extra: str) -> list[str]:
+    return ["tune", *TASK, "--search-space", space, "--evaluations", "2", "--out", str(out), *extra]
+
+
+def load_study(out: Path, name: str = "tune-ppo-ellipse-d0.05-a0-s0", storage: str | None = None):
+    return optuna.load_study(study_name=name, storage=storage or f"sqlite:///{out / 'study.db'}")
+
+
+# --- search spaces and the score --------------------------------------------------------------
+
+def test_search_space_file_is_a_package_resource_valid_for_every_algorithm():
+    assert SEARCH_SPACE_FILE.is_file()
+    for algo in ALGORITHMS:
+        space = read_search_space(algo)
+        assert "learning_rate" in space and all(spec["type"] in ("float", "int", "categorical") for spec in space.values())
+    assert "gradient_steps" in read_search_space("tqc") and "gradient_steps" in read_search_space("crossq")
+
+
+@pytest.mark.parametrize("space, message", [
+    ({"sac": {}}, "has no entry for 'ppo'; it has sac"),
+    ({"ppo": {"learning_rat": {"type": "float", "low": 0.1, "high": 1.0}}}, "ppo.learning_rat: unknown hyperparameter "
+                                                                           "'learning_rat' for ppo; accepted: n_timesteps"),
+    ({"ppo": {"n_epochs": {"type": "integer", "low": 1, "high": 3}}}, "ppo.n_epochs: must be a mapping with type one of "
+                                                                     "float, int, categorical"),
+    ({"ppo": {"n_epochs": {"type": "int", "low": 3, "high": 3}}}, "ppo.n_epochs: low must be < high, got 3 and 3"),
+    ({"ppo": {"n_epochs": {"type": "int", "low": 1.5, "high": 3}}}, "ppo.n_epochs: low must be an integer"),
+    ({"ppo": {"gamma": {"type": "float", "low": 0.0, "high": 1.0, "log": True}}}, "ppo.gamma: log must be true or false, "
+                                                                                   "and true only for low > 0"),
+    ({"ppo": {"gamma": {"type": "categorical", "choices": []}}}, "ppo.gamma: choices must be a non-empty list"),
+    ({"ppo": {"gamma": {"type": "float", "low": 0.9, "high": 1.0, "step": 2}}}, "ppo.gamma: unknown field(s) step"),
+])
+def test_search_space_errors_name_the_key(tmp_path, space, message):
+    with pytest.raises(ValueError) as exc:
+        read_search_space("ppo", space_file(tmp_path, space))
+    assert message in str(exc.value) and str(tmp_path / "space.yml") in str(exc.value)
+
+
+def test_sampled_values_update_the_file_entry():
+    task = TrainSettings(hyperparams={"n_timesteps": 64, "policy_kwargs": {"net_arch": [8]}})
+    merged = overrides_of(task, {"learning_rate": 0.01, "policy_kwargs.log_std_init": -2.0})
+    assert merged == {"n_timesteps": 64, "learning_rate": 0.01, "policy_kwargs": {"net_arch": [8], "log_std_init": -2.0}}
+    from_file = overrides_of(TrainSettings(), {"policy_kwargs.net_arch": [16]})  # the rest of the file's mapping stays
+    assert from_file == {"policy_kwargs": {"net_arch": [16], "log_std_init": -1.0}}
+    assert resolve("ppo", from_file).kwargs["policy_kwargs"] == {"net_arch": [16], "log_std_init": -1.0}
+
+
+def test_crash_scored_error_counts_the_steps_after_a_crash():
+    episodes = Episodes(sae=np.array([0.2, 0.05]), mean_tip_error_mm=np.array([0.5, 0.5]), steps=np.array([400, 100]),
+                        terminated=np.array([False, True]))
+    np.testing.assert_allclose(crash_scored_error_mm(episodes, 400, 100.0), [0.5, (50.0 + 100.0 * 300) / 400])
+
+
+def test_evaluation_references_exclude_the_training_one():
+    assert TuneSettings().references(TrainSettings()) == ("figure-eight", "random-1", "random-2")
+    assert TuneSettings().references(TrainSettings(reference="figure-eight")) == ("random-1", "random-2")
+    with pytest.raises(ValueError, match="eval_references must be paths other than the training reference 'ellipse'"):
+        TuneSettings(eval_references=("ellipse", "figure-eight")).references(TrainSettings())
+    with pytest.raises(ValueError, match="reference must be one of"):
+        TuneSettings(eval_references=("circle",)).references(TrainSettings())
+
+
+def test_storage_urls(tmp_path):
+    assert type(open_storage(f"journal:{tmp_path / 'j.log'}")).__name__ == "JournalStorage"
+    assert type(open_storage(f"sqlite:///{tmp_path / 's.db'}")).__name__ == "RDBStorage"
+    for url, message in (("study.db", "storage must be an RDB URL"), ("nosuch://host/db", "storage 'nosuch://host/db' "
+                                                                                            "cannot be opened"),
+                         (f"journal:{tmp_path / 'missing' / 'j.log'}", "journal:FILE needs a file in an existing folder")):
+        with pytest.raises(ValueError, match=message):
+            open_storage(url)
+
+
+# --- studies ----------------------------------------------------------------------------------
+
+def test_study_outputs_and_the_best_hyperparameters_file(tmp_path, capsys):
+    out = tmp_path / "study"
+    assert train_main(tune_argv(out, space_file(tmp_path), "--trials", "3")) == 0
+    assert "3 trials (3 complete, 0 pruned, 0 failed)" in capsys.readouterr().out
+    for name in ("study.db", "best_hyperparams.yml", "trials.csv", "trials.md", "history.png", "intermediate.png",
+                 "study.json"):
+        assert (out / name).is_file(), name
+    summary = json.loads((out / "study.json").read_text())
+    study = load_study(out)
+    best = study.best_trial
+    assert summary["best_trial"] == best.number and summary["best_value_mm"] == best.value
+    with open(out / "trials.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(r["number"]) for r in rows] == [0, 1, 2] and {r["state"] for r in rows} == {"COMPLETE"}
+    assert [float(r["value_mm"]) for r in rows] == [t.value for t in study.trials]
+    # the file is one psp3-train takes as it is: the best trial's hyperparameters, sampled values included
+    hyperparams = resolve("ppo", None, out / "best_hyperparams.yml")
+    assert hyperparams.to_dict() == best.user_attrs["hyperparams"]
+    assert hyperparams.kwargs["learning_rate"] == best.params["learning_rate"]
+    # the sampled entry replaces net_arch inside the --hyperparams mapping (which has no log_std_init)
+    assert hyperparams.kwargs["policy_kwargs"] == {"net_arch": json.loads(best.params["policy_kwargs.net_arch"])}
+    assert hyperparams.n_timesteps == 64 and hyperparams.kwargs["n_steps"] == 16
+    build(TrainSettings(duration=DURATION, control_period=0.01, hyperparams_file=str(out / "best_hyperparams.yml")))
+    # the best trial's model folder, evaluated again, gives the study's value
+    ctrl = controllers.make(f"rl:{out / 'trials' / f'trial_{best.number}'}")
+    settings = ctrl.agent.settings
+    errors = []
+    for reference in ("figure-eight", "random-1", "random-2"):
+        sim = TrainSettings(reference=reference, duration=DURATION).make_simulation(2)
+        episodes = run_episodes(ctrl, sim, [settings.seed + EVAL_SEED_OFFSET + i for i in range(2)])
+        errors.append(crash_scored_error_mm(episodes, sim.max_steps, settings.termination_penalty))
+    assert float(np.mean(np.concatenate(errors))) == pytest.approx(best.value, rel=1e-12)
+
+
+def test_one_process_study_is_reproducible(tmp_path):
+    space = space_file(tmp_path)
+    for name in ("a", "b"):
+        assert train_main(tune_argv(tmp_path / name, space, "--trials", "3", "--startup-trials", "1", "--seed", "3")) == 0
+    a = load_study(tmp_path / "a", "tune-ppo-ellipse-d0.05-a0-s3").trials
+    b = load_study(tmp_path / "b", "tune-ppo-ellipse-d0.05-a0-s3").trials
+    assert [t.params for t in a] == [t.params for t in b] and [t.value for t in a] == [t.value for t in b]
+    assert len({json.dumps(t.params, sort_keys=True) for t in a}) == 3
+
+
+def test_two_processes_add_their_trials_to_one_study(tmp_path):
+    """Two independent processes on one journal file (as on two machines), then --jobs 2 on the default SQLite."""
+    space = space_file(tmp_path)
+    journal = f"journal:{tmp_path / 'shared.log'}"
+    code = "import sys; from controllers.rl.train import main; sys.exit(main(sys.argv[1:]))"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1]), "MPLBACKEND": "Agg"}
+    processes = [subprocess.Popen([sys.executable, "-c", code, *tune_argv(tmp_path / "out", space, "--trials", "2",
+                                                                          "--storage", journal, "--study", "shared",
+                                                                          "--seed", "0")],
+                                  env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    for p in processes:
+        _, err = p.communicate(timeout=900)
+        assert p.returncode == 0, err[-3000:]
+    trials = load_study(tmp_path / "out", "shared", open_storage(journal)).trials
+    assert sorted(t.number for t in trials) == [0, 1, 2, 3]
+    assert all(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
+    assert sorted(p.name for p in (tmp_path / "out" / "trials").iterdir()) == [f"trial_{i}" for i in range(4)]
+    assert train_main(tune_argv(tmp_path / "jobs", space, "--trials", "3", "--jobs", "2")) == 0
+    trials = load_study(tmp_path / "jobs").trials
+    assert sorted(t.number for t in trials) == [0, 1, 2] and all(t.state.name == "COMPLETE" for t in trials)
+
+
+def test_a_failed_trial_is_recorded_with_its_reason_and_the_study_goes_on(tmp_path, capsys):
+    # learning rate 1e4: the policy's parameters become infinite at the first update (a NaN/inf loss)
+    space = space_file(tmp_path, {"ppo": {"learning_rate": {"type": "categorical", "choices": [1.0e4, 1.0e-3]}}})
+    assert train_main(tune_argv(tmp_path / "out", space, "--trials", "3", "--hyperparams", "n_steps=16",
+                                "batch_size=16", "n_epochs=4", "policy_kwargs={'net_arch': [8]}")) == 0
+    trials = load_study(tmp_path / "out").trials
+    states = [t.state.name for t in trials]
+    assert states == ["COMPLETE", "FAIL", "COMPLETE"]  # sampler seed 0: 1e-3, 1e4, 1e-3
+    failed = trials[1]
+    assert failed.params["learning_rate"] == 1.0e4
+    assert failed.user_attrs["fail_reason"].startswith("ValueError: Expected parameter")
+    assert "1 failed" in capsys.readouterr().out
+    assert trials[0].value == trials[2].value  # one setting, one seed: one result
+    with open(tmp_path / "out" / "trials.csv") as fh:
+        assert [r["fail_reason"] for r in csv.DictReader(fh)][1] == failed.user_attrs["fail_reason"]
+
+
+def test_pruned_trials_are_recorded(tmp_path):
+    space = space_file(tmp_path, {"ppo": {"learning_rate": {"type": "float", "low": 1.0e-5, "high": 1.0e-1,
+                                                            "log": True}}})
+    # rollouts of 16 policy steps: every evaluation (at 22, 44, 64: the first step count past each 21) follows an update
+    assert train_main(tune_argv(tmp_path / "out", space, "--trials", "8", "--startup-trials", "1", "--hyperparams",
+                                "n_steps=8", "batch_size=16", "policy_kwargs={'net_arch': [8]}",
+                                "--evaluations", "3", "--seed", "1")) == 0
+    trials = load_study(tmp_path / "out", "tune-ppo-ellipse-d0.05-a0-s1").trials
+    pruned = [t for t in trials if t.state.name == "PRUNED"]
+    assert pruned, [t.state.name for t in trials]
+    for t in pruned:  # stopped at an evaluation where its best value so far is worse than the median of the
+        step = max(t.intermediate_values)  # earlier completed trials there (Optuna's MedianPruner)
+        assert 0 < step < 64 and sorted(t.intermediate_values) == [22, 44][:len(t.intermediate_values)]
+        earlier = [u.intermediate_values[step] for u in trials if u.number < t.number and u.state.name == "COMPLETE"]
+        assert min(t.intermediate_values.values()) > np.median(earlier)
+
+
+# --- bad input ----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("extra, message", [
+    (["--algo", "a2c"], "invalid choice: 'a2c'"),
+    (["--trials", "0"], "trials must be an integer >= 1, got 0"),
+    (["--jobs", "0"], "jobs must be an integer >= 1, got 0"),
+    (["--timeout", "-1"], "timeout must be a finite number > 0"),
+    (["--storage", "nosuch://host/db"], "storage 'nosuch://host/db' cannot be opened"),
+    (["--storage", "study.db"], "storage must be an RDB URL"),
+    (["--eval-references", "ellipse"], "eval_references must be paths other than the training reference"),
+    (["--hyperparams", "learning_rat=1"], "unknown hyperparameter(s) 'learning_rat'"),
+])
+def test_bad_input_exits_2_naming_it(tmp_path, capsys, extra, message):
+    with pytest.raises(SystemExit) as exc:
+        train_main(tune_argv(tmp_path / "out", space_file(tmp_path), *extra))
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and message in err and "Traceback" not in err
+    assert not (tmp_path / "out" / "trials").exists()
+
+
+def test_unknown_search_space_key_exits_2(tmp_path, capsys):
+    space = space_file(tmp_path, {"ppo": {"batch_sise": {"type": "int", "low": 8, "high": 16}}})
+    with pytest.raises(SystemExit) as exc:
+        train_main(tune_argv(tmp_path / "out", space))
+    assert exc.value.code == 2 and "ppo.batch_sise: unknown hyperparameter 'batch_sise'" in capsys.readouterr().err
+
+
+def test_joining_a_study_with_another_search_space_exits_2(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert train_main(tune_argv(out, space_file(tmp_path), "--trials", "1")) == 0
+    narrower = {"ppo": {**SPACE["ppo"], "n_epochs": {"type": "int", "low": 1, "high": 2}}}
+    with pytest.raises(SystemExit) as exc:
+        train_main(tune_argv(out, space_file(tmp_path, narrower, "narrow.yml"), "--trials", "1"))
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "study 'tune-ppo-ellipse-d0.05-a0-s0' was created with a different search space " \
+                                   "(differs in n_epochs)" in err
+    with pytest.raises(SystemExit) as exc:
+        train_main(tune_argv(out, space_file(tmp_path), "--trials", "1", "--noise", "0.5", "--study",
+                             "tune-ppo-ellipse-d0.05-a0-s0"))
+    assert exc.value.code == 2 and "different task (differs in noise)" in capsys.readouterr().err
+    assert len(load_study(out).trials) == 1
