@@ -262,3 +262,23 @@ def test_joining_a_study_with_another_search_space_exits_2(tmp_path, capsys):
                              "tune-ppo-ellipse-d0.05-a0-s0"))
     assert exc.value.code == 2 and "different task (differs in noise)" in capsys.readouterr().err
     assert len(load_study(out).trials) == 1
+
+
+def test_default_params_are_the_hyperparameter_files_values():
+    from controllers.rl.tune import default_params
+
+    params = default_params(TrainSettings(), read_search_space("ppo"))
+    assert params == {"learning_rate": 1.0e-3, "n_epochs": 10, "batch_size": 2048, "gamma": 0.99, "gae_lambda": 0.95,
+                      "clip_range": 0.2, "policy_kwargs.log_std_init": -1.0, "policy_kwargs.net_arch": "[64, 64]"}
+    with pytest.raises(ValueError, match=r"the default of n_epochs \(30\) is not in the search space"):
+        default_params(TrainSettings(hyperparams={"n_epochs": 30}), read_search_space("ppo"))
+
+
+def test_every_tune_option_is_in_the_cli_page():
+    from controllers.rl.tune import build_parser
+
+    page = (Path(__file__).parents[1] / "docs" / "cli.md").read_text()
+    options = {s for action in build_parser()._actions for s in action.option_strings
+               if s.startswith("--") and action.help != "==SUPPRESS=="} - {"--help"}
+    missing = sorted(o for o in options if f"`{o}" not in page)
+    assert not missing, f"docs/cli.md does not document {missing}"

@@ -250,6 +250,23 @@ def open_study(name: str, storage, task: TrainSettings, tune: TuneSettings, samp
     return study
 
 
+def default_params(task: TrainSettings, space: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The task's own hyperparameters (file entry and overrides) as values of ``space``, to
+    enqueue as a trial; ValueError naming a key whose value is missing or outside the space."""
+    resolved = resolve(task.algo, task.hyperparams, task.hyperparams_file).to_dict()
+    params = {}
+    for key, spec in space.items():
+        top, _, sub = key.partition(".")
+        value = resolved.get(top, {}).get(sub) if sub else resolved.get(top)
+        inside = (value in spec["choices"]) if spec["type"] == "categorical" else \
+            (value is not None and spec["low"] <= value <= spec["high"])
+        if not inside:
+            raise ValueError(f"the default of {key} ({value!r}) is not in the search space {spec}")
+        plain = spec["type"] != "categorical" or _plain(spec["choices"])
+        params[key] = value if plain else json.dumps(value)
+    return params
+
+
 def objective(trial, task: TrainSettings, tune: TuneSettings, out: Path, threads: int = 1) -> float:
     """Train and score one trial (see the module docstring); its model folder goes to ``out/trials/trial_N``."""
     import optuna
@@ -411,6 +428,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="intermediate evaluations per trial, for pruning (default: %(default)s)")
     parser.add_argument("--startup-trials", type=int, default=d.startup_trials,
                         help="trials before pruning and model-based sampling start (default: %(default)s)")
+    parser.add_argument("--enqueue-defaults", action="store_true",
+                        help="make the hyperparameter file's values (with --hyperparams) the study's next trial")
     parser.add_argument("--threads", type=int, default=1, help="torch threads per process (default: %(default)s)")
     parser.add_argument("--out", default=None, help="output folder (default: results/tune/<run tag>)")
     parser.add_argument("--worker", type=int, default=None, help=argparse.SUPPRESS)  # a --jobs worker's index
@@ -444,6 +463,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         name = args.study or f"tune-{task.tag}"
         worker = args.worker or 0
         study = open_study(name, open_storage(storage_url), task, tune, sampler_seed=tune.seed + worker)
+        if args.enqueue_defaults and args.worker is None:
+            study.enqueue_trial(default_params(task, read_search_space(task.algo, tune.search_space)),
+                                user_attrs={"enqueued": "defaults"})
     except (ValueError, OSError) as exc:
         parser.error(f"{exc}")
     start = time.perf_counter()
@@ -452,6 +474,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     shares = [tune.trials // tune.jobs + (i < tune.trials % tune.jobs) for i in range(tune.jobs)]
     argv = list(sys.argv[1:] if argv is None else argv)
+    argv = [a for a in argv if a != "--enqueue-defaults"]
     workers = [subprocess.Popen([sys.executable, "-m", "controllers.rl.tune", *argv, "--storage", storage_url,
                                  "--study", name, "--out", str(out), "--trials", str(share), "--jobs", "1",
                                  "--worker", str(i)]) for i, share in enumerate(shares[1:], start=1) if share]
