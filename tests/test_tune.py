@@ -282,3 +282,9 @@ def test_every_tune_option_is_in_the_cli_page():
                if s.startswith("--") and action.help != "==SUPPRESS=="} - {"--help"}
     missing = sorted(o for o in options if f"`{o}" not in page)
     assert not missing, f"docs/cli.md does not document {missing}"
+
+
+def test_a_missing_search_space_file_exits_2_naming_it(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        train_main(tune_argv(tmp_path / "out", str(tmp_path / "nothing.yml")))
+    assert exc.value.code == 2 and f"no search-space file at {tmp_path / 'nothing.yml'}" in capsys.readouterr().err

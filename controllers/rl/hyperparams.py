@@ -102,8 +102,9 @@ def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
     return overrides
 
 
-def read_file(path: str | Path | None = None) -> dict[str, dict[str, Any]]:
-    """The hyperparameter file ``path`` (default :data:`HYPERPARAMS_FILE`): algorithm -> mapping.
+def read_file(path: str | Path | None = None, kind: str = "hyperparameter file") -> dict[str, dict[str, Any]]:
+    """The hyperparameter file ``path`` (default :data:`HYPERPARAMS_FILE`), or another per-algorithm
+    YAML file of that ``kind`` (named in the errors): algorithm -> mapping.
 
     FileNotFoundError if it is missing, ValueError if it is not such a YAML mapping.
     """
@@ -115,13 +116,13 @@ def read_file(path: str | Path | None = None) -> dict[str, dict[str, Any]]:
                           f"{INSTALL_HINT}") from exc
     path = Path(path) if path is not None else HYPERPARAMS_FILE
     if not path.is_file():
-        raise FileNotFoundError(f"no hyperparameter file at {path}")
+        raise FileNotFoundError(f"no {kind} at {path}")
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise ValueError(f"{path} is not valid YAML ({exc})") from exc
     if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
-        raise ValueError(f"{path} must map each algorithm name to a mapping of hyperparameters")
+        raise ValueError(f"{kind} {path} must map each algorithm name to a mapping")
     return data
 
 

@@ -119,7 +119,7 @@ def read_search_space(algo: str, path: str | Path | None = None) -> dict[str, di
     hyperparameter, a bad distribution type or bounds.
     """
     source = path or SEARCH_SPACE_FILE
-    entries = read_file(source)
+    entries = read_file(source, "search-space file")
     if algo not in entries:
         raise ValueError(f"search space {source} has no entry for {algo!r}; it has {', '.join(entries)}")
     accepted = OWN_KEYS + tuple(constructor_keys(algo))
