@@ -11,6 +11,7 @@ from gymnasium.error import ResetNeeded
 
 from psp3_gym.params import RobotParams
 from psp3_gym.references import HarmonicReference
+from psp3_gym.rendering import HUMAN_FPS, FrameClock, Renderer, frame_rate
 from psp3_gym.simulation import OBS_SIZE, BatchSimulation, check_actions
 
 
@@ -79,10 +80,15 @@ class PSP3Env(gym.Env):
     - ``payload``: a point mass at the plant's tool tip unknown to the model, kg, in [0, 1000] (default 0).
     - ``model_error``: relative structural error ``beta`` in [0, 0.5] (default 0): at every
       reset each mass and inertia of the plant is drawn as ``value (1 + beta r)``, ``r ~ U[-1, 1]``.
-    - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
+    - ``render_mode``: ``None``, ``"rgb_array"`` (``render()`` returns the current frame) or
+      ``"human"`` (a pyplot window drawn at most 30 times per simulated second, in real time).
+
+    ## Rendering
+    ``metadata["render_fps"]`` is ``1 / dt`` (1000 at the default 1 ms), one frame per step, so
+    that ``gymnasium.wrappers.RecordVideo`` keeps real time. See ``docs/design.md``, "Watching the robot".
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 1000}
 
     def __init__(self, noise_level: float = 0.0, reference: str | HarmonicReference = "ellipse",
                  dt: float = 1e-3, force_limit: float = 500.0, substeps: int = 1, force_penalty: float = 0.01,
@@ -101,7 +107,9 @@ class PSP3Env(gym.Env):
         limit = self.sim.force_limit
         self.action_space = spaces.Box(-limit, limit, shape=(3,), dtype=np.float64)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_SIZE,), dtype=np.float64)
+        self.metadata = {**self.metadata, "render_fps": frame_rate(self.sim.dt)}
         self._renderer = None
+        self._frames = FrameClock(min(HUMAN_FPS, 1.0 / self.sim.dt)) if render_mode == "human" else None
         self._ended = True  # until the first reset
         self._plant: dict = {}
         self._rngs: list[np.random.Generator] = []
@@ -122,9 +130,10 @@ class PSP3Env(gym.Env):
         self.sim.reset(self._rngs)
         self._plant = {k: v[0].item() if v.ndim == 1 else tuple(v[0].tolist()) for k, v in self.sim.plant_info.items()}
         self._ended = False
-        if self._renderer is not None:
-            self._renderer.clear_trace()
-        return self.sim.obs[0].copy(), self._info()
+        info = self._info()
+        if self.render_mode is not None:
+            self._watch(info, start=True)
+        return self.sim.obs[0].copy(), info
 
     def step(self, action):
         if self._ended:
@@ -139,17 +148,37 @@ class PSP3Env(gym.Env):
         info = self._info()
         info["tau"] = sim.tau[0].copy()
         info["reward_tip"], info["reward_force"] = float(sim.rewards[0, 1]), float(sim.rewards[0, 2])
-        if self.render_mode == "human":
-            self.render()
+        if self.render_mode is not None:
+            self._watch(info)
         return sim.obs[0].copy(), float(sim.rewards[0, 0]), terminated, truncated, info
 
+    def _watch(self, info: dict, start: bool = False) -> None:
+        """Record the step for the drawing (a new episode if ``start``); in ``human`` mode draw
+        it when a frame is due (or the episode ended), once the wall clock has caught up."""
+        if self._renderer is None:
+            self._renderer = Renderer(self.sim.plant_robot, self.sim.trajectory.tip, human=self.render_mode == "human",
+                                      force_limit=self.sim.force_limit, dt=self.sim.dt)
+        if start:
+            self._renderer.clear_trace()
+        self._renderer.record(info["tip"], info["tip_error"], info.get("tau"))
+        frames, t = self._frames, info["time"]
+        if frames is None:
+            return
+        if start:  # the first frame, then the wall clock starts
+            self.render()
+            frames.start(t)
+        elif frames.due(t) or self._ended:
+            frames.wait(t)
+            self.render()
+            frames.shown(t)
+
     def render(self):
+        """The current frame, an (H, W, 3) uint8 array (``rgb_array``); draws the window (``human``)."""
         if self.render_mode is None:
             gym.logger.warn('render() needs a render_mode, e.g. gym.make("PSP3-v0", render_mode="rgb_array")')
             return None
         if self._renderer is None:
-            from psp3_gym.rendering import Renderer
-            self._renderer = Renderer(self.sim.plant_robot, self.sim.trajectory.tip, human=self.render_mode == "human")
+            raise ResetNeeded("call reset() before render(): there is no state to draw yet")
         return self._renderer.draw(self.sim.state[0, 0:3], self.sim.tip[0])
 
     def close(self):

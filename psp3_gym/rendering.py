@@ -1,77 +1,255 @@
-"""Matplotlib drawing of the robot: guide columns, star, arms, tool and the reference path."""
+"""Matplotlib drawing of the robot, fast enough to watch it, and the clock of its frames.
+
+:class:`Renderer` draws the scene that never moves (guide columns, reference path, axes) once
+into a background, then per frame only restores it and redraws the moving artists (blitting):
+the star's arms to the S-joints, the S-joints on their columns, the tool and the tip's trace,
+and beside them the tip path in its own plane (mm), the tip error and the forces against time.
+:class:`FrameClock` decides which simulated instants get a frame and paces them to the wall clock.
+"""
 
 from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
 
 import numpy as np
 
 from psp3_gym.robot import PSP3Robot
+from psp3_gym.validation import integer
+
+DEFAULT_SIZE = (640, 480)
+"""Default frame size in pixels (width, height)."""
+HUMAN_FPS = 30.0
+"""Most frames ``render_mode="human"`` draws per simulated second."""
+FORCE_SPAN = 200.0
+"""Initial range of the force panel, +-N (doubled as forces exceed it)."""
+_DPI = 80
+_HISTORY = 7  # per recorded step: tip (3, m), tip error (m), forces (3, N)
+_EPS = 1e-9  # float slack when turning a time into a frame index
+_RGB = np.array([0, 1, 2])
+
+
+class FrameClock:
+    """Frames at multiples of ``1 / fps`` of simulated time, optionally held until the wall clock.
+
+    Args:
+        fps: frames per simulated second, > 0.
+        clock: wall clock in s (``time.perf_counter``); ``sleep``: waits that many s (``time.sleep``).
+    """
+
+    def __init__(self, fps: float, clock: Callable[[], float] = time.perf_counter,
+                 sleep: Callable[[float], None] = time.sleep):
+        if not fps > 0:
+            raise ValueError(f"fps must be > 0, got {fps!r}")
+        self.fps, self._clock, self._sleep = float(fps), clock, sleep
+        self._frame = -1
+        self._wall_start = 0.0
+
+    def _index(self, t: float) -> int:
+        return math.floor(t * self.fps + _EPS)
+
+    def start(self, t: float = 0.0) -> None:
+        """A new episode whose frame at simulated time ``t`` (s) is shown now on the wall clock."""
+        self._frame = self._index(t)
+        self._wall_start = self._clock() - t
+
+    def due(self, t: float) -> bool:
+        """Whether simulated time ``t`` (s) has reached a frame not yet shown."""
+        return self._index(t) > self._frame
+
+    def shown(self, t: float) -> None:
+        """Mark the frame of simulated time ``t`` (s) as shown."""
+        self._frame = self._index(t)
+
+    def wait(self, t: float) -> float:
+        """Sleep until the wall clock has run ``t`` s since :meth:`start`; returns the sleep, s."""
+        delay = self._wall_start + t - self._clock()
+        if delay > 0:
+            self._sleep(delay)
+        return max(delay, 0.0)
+
+
+def frame_rate(dt: float) -> float | int:
+    """Frames per second of one frame per control period ``dt`` (s): ``1 / dt``, an int when whole."""
+    fps = 1.0 / dt
+    return round(fps) if abs(fps - round(fps)) < 1e-6 * fps else fps
+
+
+def check_size(size) -> tuple[int, int]:
+    """``size`` as (width, height) pixels, each an integer in [160, 3840]."""
+    if not (isinstance(size, (tuple, list)) and len(size) == 2):
+        raise ValueError(f"size must be (width, height) in pixels, each an integer in [160, 3840], got {size!r}")
+    return integer("size width", size[0], 160, 3840), integer("size height", size[1], 160, 3840)
 
 
 class Renderer:
-    """Draws one robot state per call; ``human=True`` shows a window, otherwise off-screen.
+    """Draws one robot state per :meth:`draw`; ``human=True`` shows a pyplot window, otherwise
+    off screen (Agg), returning RGB arrays.
 
     Args:
-        robot: the robot model (for the geometry).
-        reference_tip: (T, 3) reference tip path, m, drawn as a dashed line.
-        human: show an interactive window instead of returning RGB arrays.
-        size: figure size in pixels (width, height).
+        robot: the robot (its geometry and kinematics).
+        reference_tip: (T, 3) reference tip path, m (drawn dashed).
+        human: draw into a pyplot figure of the current backend instead of an off-screen one.
+        size: frame size in pixels (width, height).
+        title: text at the top left (e.g. the controller's name), or None.
+        overlay: a right-hand column with the tip path in its plane, the tip error and the forces.
+        force_limit: largest force of the force panel, N. dt: time between two recorded steps, s.
     """
 
-    def __init__(self, robot: PSP3Robot, reference_tip: np.ndarray, human: bool = False, size=(480, 480)):
-        import matplotlib
-        if not human:
-            matplotlib.use("Agg", force=False)
-        import matplotlib.pyplot as plt
+    def __init__(self, robot: PSP3Robot, reference_tip: np.ndarray, human: bool = False,
+                 size: tuple[int, int] = DEFAULT_SIZE, title: str | None = None, overlay: bool = True,
+                 force_limit: float = 500.0, dt: float = 1e-3):
         from matplotlib.figure import Figure
 
-        self.robot, self.reference_tip, self.human = robot, np.asarray(reference_tip), human
-        dpi = 80
-        self.figure = plt.figure(figsize=(size[0] / dpi, size[1] / dpi), dpi=dpi) if human else \
-            Figure(figsize=(size[0] / dpi, size[1] / dpi), dpi=dpi)
-        if not human:
+        width, height = check_size(size)
+        self.robot, self.human, self.overlay, self.force_limit, self.dt = robot, human, overlay, force_limit, dt
+        self.reference_tip = np.asarray(reference_tip, dtype=float)
+        figsize = (width / _DPI, height / _DPI)
+        if human:
+            import matplotlib.pyplot as plt
+            self.figure = plt.figure(figsize=figsize, dpi=_DPI)
+        else:
             from matplotlib.backends.backend_agg import FigureCanvasAgg
+            self.figure = Figure(figsize=figsize, dpi=_DPI)
             FigureCanvasAgg(self.figure)
-        self.axes = self.figure.add_subplot(projection="3d")
-        self.trace: list[np.ndarray] = []
+        self._history = np.empty((max(len(self.reference_tip), 1), _HISTORY))
+        self._count = 0
+        self._animated = self._build(title)
+        self._background = None
+        self.figure.canvas.mpl_connect("draw_event", self._grab_background)
+        if human and type(self.figure.canvas).required_interactive_framework is not None:
+            import matplotlib.pyplot as plt
+            plt.show(block=False)
+
+    def _build(self, title: str | None) -> list:
+        """The static scene, and the moving artists (``animated``: left out of full draws)."""
+        p = self.robot.params
+        fig = self.figure
+        ax = fig.add_axes((0.0, 0.0, 0.64 if self.overlay else 1.0, 0.95), projection="3d")
+        theta = np.deg2rad(p.column_angles_deg)
+        self._base = np.stack([p.base_radius * np.cos(theta), p.base_radius * np.sin(theta)], axis=1)
+        low, high = p.stroke
+        for x, y in self._base:
+            ax.plot([x, x], [y, y], [low, high], color="0.55", lw=3)
+        ref = self.reference_tip
+        reference = ax.plot(*ref.T, "--", color="tab:green", lw=1, label="reference")[0]
+        self._arms = ax.plot([], [], [], color="tab:blue", lw=2.5, animated=True)[0]
+        self._joints = ax.plot([], [], [], "s", color="tab:red", ms=6, animated=True)[0]
+        self._tool = ax.plot([], [], [], color="k", lw=2, marker="o", ms=3, markevery=[1], animated=True)[0]
+        self._trace = ax.plot([], [], [], color="tab:orange", lw=1, label="tip", animated=True)[0]
+        reach = p.base_radius + 0.02
+        ax.set(xlim=(-reach, reach), ylim=(-reach, reach), zlim=(low - 0.05, high))
+        ax.set_xlabel("x (m)", fontsize=8)
+        ax.set_ylabel("y (m)", fontsize=8)
+        ax.set_zlabel("z (m)", fontsize=8)
+        ax.set_box_aspect((1, 1, (high - low + 0.05) / (2 * reach)))
+        ax.set_autoscale_on(False)
+        ax.tick_params(labelsize=7)
+        ax.legend(handles=[reference, self._trace], loc="upper left", fontsize=8)
+        self.axes = ax
+        animated = [self._arms, self._joints, self._tool, self._trace]
+        if title:
+            fig.text(0.02, 0.985, title, fontsize=11, weight="bold", va="top")
+        if self.overlay:
+            animated += self._build_panels(ref)
+        return animated
+
+    def _build_panels(self, ref: np.ndarray) -> list:
+        """Right column: the tip path in its own plane, the tip error and the forces against time."""
+        fig = self.figure
+        self._centre = (ref.min(axis=0) + ref.max(axis=0)) / 2
+        self._plane = np.linalg.svd(ref - self._centre, full_matrices=False)[2][:2].T  # (3, 2): the path's plane
+        flat = 1e3 * (ref - self._centre) @ self._plane
+        half = 1.3 * np.abs(flat).max() + 1.0
+        path = fig.add_axes((0.72, 0.62, 0.26, 0.33))
+        path.plot(*flat.T, "--", color="tab:green", lw=1)
+        self._path_trace = path.plot([], [], color="tab:orange", lw=1, animated=True)[0]
+        self._path_tip = path.plot([], [], "o", color="k", ms=3, animated=True)[0]
+        path.set(xlim=(-half, half), ylim=(-half, half), aspect="equal")
+        path.set_title("tip in the path's plane (mm)", fontsize=8)
+        duration = max(len(ref) - 1, 1) * self.dt
+        error = fig.add_axes((0.72, 0.33, 0.26, 0.2))
+        error.set(yscale="log", ylim=(1e-3, 1e2), xlim=(0, duration))
+        error.set_title("tip error (mm)", fontsize=8)
+        self._error = error.plot([], [], color="tab:purple", lw=1, animated=True)[0]
+        force = fig.add_axes((0.72, 0.06, 0.26, 0.2))
+        self._force_axes, self._force_span = force, min(FORCE_SPAN, self.force_limit)
+        force.set(ylim=(-self._force_span, self._force_span), xlim=(0, duration))
+        force.set_title("forces (N)", fontsize=8)
+        force.set_xlabel("t (s)", fontsize=7, labelpad=1)
+        self._forces = force.plot(np.empty((0, 3)), np.empty((0, 3)), lw=1, animated=True)
+        for panel in (path, error, force):
+            panel.tick_params(labelsize=6, pad=1)
+        return [self._path_trace, self._path_tip, self._error, *self._forces]
+
+    def _fit_forces(self, tau: np.ndarray) -> None:
+        """Double the force panel's range (up to ``force_limit``) until it holds ``tau``; a new range
+        needs a new background."""
+        largest = np.nanmax(np.abs(tau), initial=0.0)
+        span = self._force_span
+        while largest > span and span < self.force_limit:
+            span = min(2 * span, self.force_limit)
+        if span != self._force_span:
+            self._force_span = span
+            self._force_axes.set_ylim(-span, span)
+            self.figure.canvas.draw()
+
+    def _grab_background(self, _event=None) -> None:
+        self._background = self.figure.canvas.copy_from_bbox(self.figure.bbox)
 
     def clear_trace(self) -> None:
-        """Forget the drawn tip trace (a new episode)."""
-        self.trace.clear()
+        """Forget the recorded history and the force panel's range (a new episode)."""
+        self._count = 0
+        if self.overlay and self._force_span != min(FORCE_SPAN, self.force_limit):
+            self._force_span = min(FORCE_SPAN, self.force_limit)
+            self._force_axes.set_ylim(-self._force_span, self._force_span)
+            self._background = None
+
+    def record(self, tip: np.ndarray, tip_error: float = math.nan, tau: np.ndarray | None = None) -> None:
+        """Append one step: tip position ``tip`` (m), ``tip_error`` (m) and forces ``tau`` (N)."""
+        if self._count == len(self._history):
+            self._history = np.concatenate([self._history, np.empty_like(self._history)])
+        row = self._history[self._count]
+        row[0:3], row[3] = tip, tip_error
+        row[4:7] = math.nan if tau is None else tau
+        self._count += 1
 
     def draw(self, q: np.ndarray, tip: np.ndarray) -> np.ndarray | None:
-        """Draw configuration ``q`` (m); returns an (H, W, 3) uint8 image unless ``human``."""
-        p = self.robot.params
-        ax = self.axes
-        ax.cla()
-        theta = np.deg2rad(p.column_angles_deg)
-        base = np.stack([p.base_radius * np.cos(theta), p.base_radius * np.sin(theta)], axis=1)
-        low, high = p.stroke
-        for (x, y) in base:
-            ax.plot([x, x], [y, y], [low, high], color="0.6", lw=3)
-        P, _R, _ = self.robot.forward_kinematics(q)
-        S = np.column_stack([base, q])
-        for Si in S:
-            ax.plot(*np.stack([P, Si]).T, color="tab:blue", lw=2)
-            ax.scatter(*Si, color="tab:red", s=20)
-        ax.plot(*np.stack([P, tip]).T, color="k", lw=2)
-        self.trace.append(np.array(tip))
-        ax.plot(*self.reference_tip.T, "--", color="tab:green", lw=1, label="reference")
-        ax.plot(*np.array(self.trace).T, color="tab:orange", lw=1, label="tip")
-        ax.set_xlim(-0.2, 0.2)
-        ax.set_ylim(-0.2, 0.2)
-        ax.set_zlim(low - 0.1, high)
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        ax.set_zlabel("z (m)")
-        ax.legend(loc="upper right")
+        """Draw joint positions ``q`` (m) with the tip at ``tip`` (m) and the recorded history.
+        Returns an (H, W, 3) uint8 image, or None when ``human``."""
+        canvas = self.figure.canvas
+        if self._background is None:
+            canvas.draw()  # the static scene; the draw event grabs it
+        q = np.asarray(q, dtype=float)
+        P = self.robot.forward_kinematics(q)[0]
+        S = np.column_stack([self._base, q])
+        arms = np.full((9, 3), np.nan)
+        arms[0::3], arms[1::3] = P, S
+        self._arms.set_data_3d(*arms.T)
+        self._joints.set_data_3d(*S.T)
+        self._tool.set_data_3d(*np.stack([P, tip]).T)
+        history = self._history[:self._count]
+        self._trace.set_data_3d(*history[:, 0:3].T)
+        if self.overlay:
+            steps = self.dt * np.arange(self._count)
+            self._fit_forces(history[:, 4:7])
+            self._path_trace.set_data(*(1e3 * (history[:, 0:3] - self._centre) @ self._plane).T)
+            self._path_tip.set_data(*(1e3 * (np.asarray(tip) - self._centre) @ self._plane)[:, None])
+            self._error.set_data(steps, 1e3 * history[:, 3])
+            for joint, line in enumerate(self._forces):
+                line.set_data(steps, history[:, 4 + joint])
+        canvas.restore_region(self._background)
+        for artist in self._animated:
+            self.figure.draw_artist(artist)
         if self.human:
-            import matplotlib.pyplot as plt
-            plt.pause(0.001)
+            canvas.blit(self.figure.bbox)
+            canvas.flush_events()
             return None
-        self.figure.canvas.draw()
-        return np.asarray(self.figure.canvas.buffer_rgba())[:, :, :3].copy()
+        return np.take(np.asarray(canvas.buffer_rgba()), _RGB, axis=2)  # a copy, faster than slicing
 
     def close(self) -> None:
+        """Close the window (``human``)."""
         if self.human:
             import matplotlib.pyplot as plt
             plt.close(self.figure)
