@@ -3,6 +3,7 @@
     psp3-eval all --out results/paper
     psp3-eval table2 --controllers pd,ctc,t1-fctc,it2-fctc --noise 0,0.25 --seeds 20 --jobs 2 --out results/table2
     psp3-eval mismatch --controllers pd,ctc,rl:results/rl/ppo --out results/mismatch
+    psp3-eval video --controllers pd-g,ctc,it2-fctc --payload 1 --side-by-side --format gif
 
 Exit status: 0 when every run succeeded, 1 when any run failed (after every result and
 the report were written), 2 for a bad argument or an unusable ``--out`` (before any work).
@@ -16,11 +17,14 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import controllers
+from evaluate import video
 from evaluate.execution import check_out
 from evaluate.experiments import EXPERIMENTS, default_settings, run
-from evaluate.plan import DEFAULT_SEEDS
+from evaluate.plan import DEFAULT_SEEDS, Settings
+from evaluate.runner import RunSpec
 from psp3_gym import __version__
 from psp3_gym.references import make_reference
+from psp3_gym.rendering import check_size
 from psp3_gym.validation import number
 
 DESCRIPTIONS = {
@@ -181,13 +185,94 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default results/COMMAND)")
         p.add_argument("--jobs", type=job_count, default=-1, metavar="N",
                        help="parallel batches of runs (joblib n_jobs; default -1: every core, 1: in this process)")
+    _video_parser(sub)
     return parser
+
+
+def _video_parser(sub) -> None:
+    """``psp3-eval video``: its own options (one seed, one setting)."""
+    p = sub.add_parser("video", help=video.__doc__.splitlines()[0], description=video.__doc__.split("\n\n")[1])
+    p.add_argument("--controllers", type=controller_list, default=("pd-g", "ctc", "it2-fctc"), metavar="NAMES",
+                   help="comma-separated registry names (default pd-g,ctc,it2-fctc)")
+    p.add_argument("--methods", type=method_list, default=("max",), metavar="METHODS",
+                   help="rule learning of the fuzzy controllers: max and/or mean (default max)")
+    for option, parse, what in (("--noise", noise_list, "noise level alpha in [0, 1]"),
+                                ("--model-error", model_error_list, "structural error beta in [0, 0.5]"),
+                                ("--payload", payload_list, "payload at the plant's tool tip in [0, 1000] kg")):
+        p.add_argument(option, type=_one(option, parse), default=0.0, metavar="VALUE", help=f"{what} (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, metavar="S",
+                   help="the run's seed, an integer >= 0 (default 0, the first seed)")
+    p.add_argument("--reference", type=reference_name, default="ellipse", metavar="NAME",
+                   help="ellipse (default), figure-eight, random or random-SEED")
+    p.add_argument("--duration", type=duration, default=None, metavar="SECONDS", help="shorten the reference")
+    p.add_argument("--format", choices=video.FORMATS, default="mp4", help="mp4 (default) or gif")
+    p.add_argument("--fps", type=float, default=video.DEFAULT_FPS, metavar="FPS",
+                   help=f"frames per simulated second, in [1, 60] (default {video.DEFAULT_FPS:g})")
+    p.add_argument("--size", type=_size, default=video.DEFAULT_PANEL, metavar="WxH",
+                   help="pixels of one controller's panel (default 640x480)")
+    p.add_argument("--side-by-side", action="store_true", help="one video of every controller on the same path")
+    p.add_argument("--no-overlay", action="store_true", help="the robot only, without the tip path, error and forces")
+    p.add_argument("--out", type=Path, default=Path("results") / "video", metavar="DIR",
+                   help="output folder of the videos and fitted models (default results/video)")
+
+
+def _one(option: str, parse: Callable[[str], tuple[float, ...]]) -> Callable[[str], float]:
+    """A parser of one value of the list parser ``parse``."""
+    def one(text: str) -> float:
+        values = parse(text)
+        if len(values) != 1:
+            raise argparse.ArgumentTypeError(f"{option} takes one value, got {text!r}")
+        return values[0]
+    return one
+
+
+def _seed(text: str) -> int:
+    """A seed, an integer >= 0."""
+    if not text.isdigit():
+        raise argparse.ArgumentTypeError(f"--seed must be an integer >= 0, got {text!r}")
+    return int(text)
+
+
+def _size(text: str) -> tuple[int, int]:
+    """``WxH`` pixels, each in [160, 3840]."""
+    width, _, height = text.partition("x")
+    try:
+        return check_size((int(width), int(height)))
+    except ValueError as exc:
+        detail = str(exc) if width.isdigit() and height.isdigit() else "expected WIDTHxHEIGHT"
+        raise argparse.ArgumentTypeError(f"--size must be WIDTHxHEIGHT pixels (e.g. 640x480): {detail}, "
+                                         f"got {text!r}") from None
+
+
+def _video(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    """Write the videos of ``psp3-eval video``; a bad option exits 2 naming it."""
+    try:
+        check_out(args.out)
+    except ValueError as exc:
+        parser.error(str(exc))
+    try:
+        fps = video.check_fps(args.fps, args.format)
+    except ValueError as exc:
+        parser.error(f"--fps: {exc}")
+    settings = Settings(methods=args.methods)
+    specs = [RunSpec.make(name, method, args.noise, args.seed, reference=args.reference, duration=args.duration,
+                          model_error=args.model_error, payload=args.payload)
+             for name in args.controllers for method in settings.methods_of(name)]
+    try:
+        paths = video.write_videos(specs, args.out, args.format, fps, args.size, args.side_by_side, not args.no_overlay)
+    except ImportError as exc:
+        parser.error(str(exc))
+    for path in paths:
+        print(path)
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command == "video":
+        return _video(parser, args)
     out = args.out if args.out is not None else Path("results") / args.command
     try:
         check_out(out)

@@ -24,7 +24,7 @@ HUMAN_FPS = 30.0
 """Most frames ``render_mode="human"`` draws per simulated second."""
 FORCE_SPAN = 200.0
 """Initial range of the force panel, +-N (doubled as forces exceed it)."""
-_DPI = 80
+_DPI = 80  # dots per inch at the default size
 _HISTORY = 7  # per recorded step: tip (3, m), tip error (m), forces (3, N)
 _EPS = 1e-9  # float slack when turning a time into a frame index
 _RGB = np.array([0, 1, 2])
@@ -105,13 +105,14 @@ class Renderer:
         width, height = check_size(size)
         self.robot, self.human, self.overlay, self.force_limit, self.dt = robot, human, overlay, force_limit, dt
         self.reference_tip = np.asarray(reference_tip, dtype=float)
-        figsize = (width / _DPI, height / _DPI)
+        dpi = _DPI * width / DEFAULT_SIZE[0]  # the layout of the default size, scaled
+        figsize = (width / dpi, height / dpi)
         if human:
             import matplotlib.pyplot as plt
-            self.figure = plt.figure(figsize=figsize, dpi=_DPI)
+            self.figure = plt.figure(figsize=figsize, dpi=dpi)
         else:
             from matplotlib.backends.backend_agg import FigureCanvasAgg
-            self.figure = Figure(figsize=figsize, dpi=_DPI)
+            self.figure = Figure(figsize=figsize, dpi=dpi)
             FigureCanvasAgg(self.figure)
         self._history = np.empty((max(len(self.reference_tip), 1), _HISTORY))
         self._count = 0
@@ -162,7 +163,7 @@ class Renderer:
         self._plane = np.linalg.svd(ref - self._centre, full_matrices=False)[2][:2].T  # (3, 2): the path's plane
         flat = 1e3 * (ref - self._centre) @ self._plane
         half = 1.3 * np.abs(flat).max() + 1.0
-        path = fig.add_axes((0.72, 0.62, 0.26, 0.33))
+        path = fig.add_axes((0.72, 0.6, 0.26, 0.32))
         path.plot(*flat.T, "--", color="tab:green", lw=1)
         self._path_trace = path.plot([], [], color="tab:orange", lw=1, animated=True)[0]
         self._path_tip = path.plot([], [], "o", color="k", ms=3, animated=True)[0]

@@ -1,0 +1,202 @@
+"""Watching the robot: the frame clock, frames that follow the robot, human mode headless,
+video durations."""
+
+import dataclasses
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.error import ResetNeeded
+
+from psp3_gym.env import PSP3Env
+from psp3_gym.references import ellipse
+from psp3_gym.rendering import DEFAULT_SIZE, HUMAN_FPS, FrameClock, Renderer, frame_rate
+
+SHORT = dataclasses.replace(ellipse(), duration=0.05)  # 50 steps of 1 ms
+FIFTH = dataclasses.replace(ellipse(), duration=0.2)
+
+
+def gravity_pd(env, obs):
+    """PD with gravity compensation on the exact nominal model (the test's own)."""
+    q, dq, q_ref, dq_ref = obs[0:3], obs[3:6], obs[6:9], obs[9:12]
+    return env.robot.dynamics(q, dq)[2] + 400 * (q_ref - q) + 40 * (dq_ref - dq)
+
+
+def run(env, seed=0, action=None):
+    """Step ``env`` to the end of its episode (``action(obs)``, default gravity PD); the step count."""
+    obs, _ = env.reset(seed=seed)
+    steps, ended = 0, False
+    while not ended:
+        obs, _, terminated, truncated, _ = env.step(gravity_pd(env.unwrapped, obs) if action is None else action(obs))
+        steps, ended = steps + 1, terminated or truncated
+    return steps
+
+
+@pytest.mark.parametrize(("dt", "fps"), [(1e-3, 1000), (2e-3, 500), (0.01, 100), (0.1, 10)])
+def test_render_fps_is_one_frame_per_control_period(dt, fps):
+    env = PSP3Env(dt=dt, reference=dataclasses.replace(ellipse(), duration=0.2))
+    assert env.metadata["render_fps"] == fps and isinstance(env.metadata["render_fps"], int)
+    assert PSP3Env.metadata["render_fps"] == 1000  # set per instance, the class keeps the default's
+    assert env.metadata["render_modes"] == ["human", "rgb_array"]
+
+
+def test_frame_rate_keeps_a_rate_that_is_not_whole():
+    assert frame_rate(0.003) == pytest.approx(333.3333333) and isinstance(frame_rate(0.003), float)
+    assert frame_rate(0.04) == 25
+
+
+class FakeWall:
+    """A wall clock that advances only when something sleeps or draws."""
+
+    def __init__(self):
+        self.now, self.sleeps = 100.0, []
+
+    def clock(self):
+        return self.now
+
+    def sleep(self, seconds):
+        self.sleeps.append(seconds)
+        self.now += seconds
+
+
+def test_frame_clock_draws_30_frames_a_simulated_second_on_the_wall_clock():
+    wall = FakeWall()
+    frames = FrameClock(30.0, wall.clock, wall.sleep)
+    frames.start(0.0)
+    drawn = [0.0]
+    for k in range(1, 101):  # 0.1 s of 1 ms steps
+        t = k * 1e-3
+        if frames.due(t):
+            frames.wait(t)
+            wall.now += 0.005  # drawing a frame takes 5 ms
+            frames.shown(t)
+            drawn.append(t)
+    assert drawn == pytest.approx([0.0, 0.034, 0.067, 0.1])  # the first step at or after each 1/30 s
+    assert wall.sleeps == pytest.approx([0.034, 0.067 - 0.034 - 0.005, 0.1 - 0.067 - 0.005])
+    assert wall.now - 100.0 == pytest.approx(0.1 + 0.005)  # the episode's time plus the last frame's drawing
+
+
+def test_frame_clock_stops_sleeping_once_drawing_falls_behind_real_time():
+    wall = FakeWall()
+    frames = FrameClock(30.0, wall.clock, wall.sleep)
+    frames.start(0.0)
+    slept = []
+    for k in range(1, 101):
+        t = k * 1e-3
+        if frames.due(t):
+            slept.append(frames.wait(t))
+            wall.now += 0.05  # 50 ms a frame, slower than 30 frames a second
+            frames.shown(t)
+    assert slept == pytest.approx([0.034, 0.0, 0.0]) and wall.sleeps == pytest.approx([0.034])
+    assert wall.now - 100.0 == pytest.approx(0.034 + 3 * 0.05)  # late by the drawing time, never later
+
+
+def test_frame_clock_refuses_a_rate_that_is_not_positive():
+    with pytest.raises(ValueError, match="fps must be > 0, got 0"):
+        FrameClock(0)
+
+
+def test_frames_follow_the_robot():
+    env = PSP3Env(reference=SHORT, render_mode="rgb_array")
+    env.reset(seed=0)
+    first = env.render()
+    assert first.shape == (DEFAULT_SIZE[1], DEFAULT_SIZE[0], 3) and first.dtype == np.uint8
+    assert np.array_equal(env.render(), first)  # the same state draws the same frame
+    lift = np.array([400.0, 0.0, 0.0])  # joint 1 pushed up: the robot moves
+    for _ in range(30):
+        env.step(lift)
+    moved = env.render()
+    changed = np.any(moved != first, axis=2)
+    assert changed.sum() > 500  # arms, tool, trace and panels moved
+    assert np.array_equal(env.render(), moved) and not np.array_equal(moved, first)  # frames are copies
+    env.reset(seed=0)
+    assert np.array_equal(env.render(), first)  # a reset clears the trace and the panels
+    env.close()
+
+
+def test_frames_without_overlay_show_only_the_robot():
+    env = PSP3Env(reference=SHORT)
+    env.reset(seed=0)
+    robot = Renderer(env.sim.plant_robot, env.sim.trajectory.tip, overlay=False, size=(320, 320))
+    robot.record(env.sim.tip[0], 0.0)
+    image = robot.draw(env.sim.state[0, 0:3], env.sim.tip[0])
+    assert image.shape == (320, 320, 3)
+    assert (image != 255).any(axis=2).mean() > 0.05  # columns, panes and the robot are drawn
+
+
+@pytest.mark.parametrize(("size", "match"), [((100, 480), r"size width must be an integer in \[160, 3840\], got 100"),
+                                             ((640, 5000), r"size height must be an integer in \[160, 3840\]"),
+                                             (640, r"size must be \(width, height\)")])
+def test_bad_sizes_are_named(size, match):
+    env = PSP3Env(reference=SHORT)
+    with pytest.raises(ValueError, match=match):
+        Renderer(env.robot, env.sim.trajectory.tip, size=size)
+
+
+def test_render_before_reset_says_so():
+    env = PSP3Env(reference=SHORT, render_mode="rgb_array")
+    with pytest.raises(ResetNeeded, match=r"call reset\(\) before render\(\)"):
+        env.render()
+
+
+def test_human_mode_headless_draws_at_most_30_frames_a_simulated_second_in_real_time(monkeypatch):
+    import matplotlib
+    import matplotlib.pyplot as plt
+    previous = matplotlib.get_backend()
+    plt.switch_backend("Agg")
+    try:
+        env = PSP3Env(reference=FIFTH, render_mode="human")
+        env.reset(seed=0)  # builds the window and draws the first frame
+        drawn = []
+        draw = env._renderer.draw
+        monkeypatch.setattr(env._renderer, "draw", lambda q, tip: drawn.append(env.sim.step_index[0]) or draw(q, tip))
+        start = time.perf_counter()
+        obs = env.sim.obs[0].copy()
+        ended = False
+        while not ended:
+            obs, _, terminated, truncated, _ = env.step(gravity_pd(env, obs))
+            ended = terminated or truncated
+        wall = time.perf_counter() - start
+        assert env.render() is None  # human mode returns no frame
+        env.close()
+    finally:
+        plt.switch_backend(previous)
+    assert drawn == [34, 67, 100, 134, 167, 200, 200]  # the first step past each 1/30 s, then our render()
+    assert len(drawn) - 1 == 0.2 * HUMAN_FPS
+    assert wall >= 0.2 - 1e-3  # paced: not faster than the simulated 0.2 s
+
+
+def video_duration(path):
+    """Frames and seconds of the video at ``path``, as ffmpeg decodes it (s to 1/100)."""
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
+    return imageio_ffmpeg.count_frames_and_secs(str(path))
+
+
+@pytest.mark.parametrize(("dt", "reference"), [(1e-3, SHORT), (0.01, FIFTH)])
+def test_a_video_of_one_frame_a_step_at_render_fps_lasts_the_episode(tmp_path, dt, reference):
+    """What RecordVideo does (a frame at the reset and after every step, written at
+    ``metadata["render_fps"]``), through Gymnasium's RenderCollection and imageio's ffmpeg."""
+    iio = pytest.importorskip("imageio.v2")
+    env = gym.wrappers.RenderCollection(PSP3Env(reference=reference, dt=dt, render_mode="rgb_array"))
+    steps = run(env)
+    frames = env.render()
+    assert len(frames) == steps + 1
+    with iio.get_writer(tmp_path / "episode.mp4", format="FFMPEG", fps=env.metadata["render_fps"],
+                        macro_block_size=16, ffmpeg_log_level="error") as writer:
+        for frame in frames:
+            writer.append_data(frame)
+    count, seconds = video_duration(tmp_path / "episode.mp4")
+    assert count == steps + 1
+    assert seconds == pytest.approx(steps * dt, abs=0.01)  # 4 s of episode: 4 s of video, not 160 s
+
+
+def test_record_video_keeps_real_time(tmp_path):
+    pytest.importorskip("moviepy")  # RecordVideo's writer (gymnasium[other])
+    env = gym.wrappers.RecordVideo(PSP3Env(reference=FIFTH, dt=0.01, render_mode="rgb_array"), str(tmp_path),
+                                   episode_trigger=lambda episode: episode == 0)
+    steps = run(env)
+    env.close()
+    (video,) = tmp_path.glob("*.mp4")
+    count, seconds = video_duration(video)
+    assert count == steps + 1 and seconds == pytest.approx(steps * 0.01, abs=0.01)
