@@ -2,6 +2,7 @@
 video durations."""
 
 import dataclasses
+import re
 import time
 
 import gymnasium as gym
@@ -200,3 +201,107 @@ def test_record_video_keeps_real_time(tmp_path):
     (video,) = tmp_path.glob("*.mp4")
     count, seconds = video_duration(video)
     assert count == steps + 1 and seconds == pytest.approx(steps * 0.01, abs=0.01)
+
+
+# ---------------------------------------------------------------------------- psp3-eval video
+
+def test_a_video_shows_the_harness_run_of_its_seed(tmp_path):
+    from evaluate.runner import RunSpec, execute
+    from evaluate.video import _Player
+
+    spec = RunSpec.make("pd-g", None, 0.25, 3, duration=0.2, payload=1.0)
+    player = _Player(spec, tmp_path, (320, 240), overlay=True)
+    while player.running:
+        player.step()
+    recorded = player.renderer._history[1:player.renderer._count, 3]  # tip errors after each step
+    record = execute(spec, tmp_path)
+    assert record["status"] == "ok" and len(recorded) == record["steps"] == 200
+    assert recorded.sum() == record["sae"]  # the same episode, bit for bit
+
+
+def test_video_command_writes_one_mp4_per_controller_in_real_time(tmp_path, capsys):
+    pytest.importorskip("imageio_ffmpeg")
+    from evaluate.cli import main
+
+    assert main(["video", "--controllers", "pd,ctc", "--duration", "0.2", "--size", "320x240",
+                 "--out", str(tmp_path)]) == 0
+    names = sorted(p.name for p in tmp_path.glob("*.mp4"))
+    assert names == ["ctc-ellipse-d0.2-a0-s0.mp4", "pd-ellipse-d0.2-a0-s0.mp4"]
+    assert capsys.readouterr().out.split() == [str(tmp_path / n) for n in reversed(names)]
+    for name in names:
+        count, seconds = video_duration(tmp_path / name)
+        assert count == 6  # t = 0, 0.04, ..., 0.2 s at 25 fps
+        assert seconds == pytest.approx(6 / 25, abs=0.01)  # the episode plus one frame
+
+
+def test_side_by_side_gif_has_a_panel_per_controller_and_25_fps(tmp_path):
+    iio = pytest.importorskip("imageio.v3")
+    from PIL import Image
+
+    from evaluate.cli import main
+
+    assert main(["video", "--controllers", "pd,pd-g,ctc", "--payload", "1", "--duration", "0.2", "--size", "160x160",
+                 "--format", "gif", "--side-by-side", "--out", str(tmp_path)]) == 0
+    (path,) = tmp_path.glob("*.gif")
+    assert path.name == "pd+pd-g+ctc-ellipse-d0.2-a0-p1-s0.gif"
+    frames = iio.imread(path, index=None)
+    assert frames.shape == (6, 160, 480, 3)
+    with Image.open(path) as gif:
+        delays = []
+        for index in range(gif.n_frames):
+            gif.seek(index)
+            delays.append(gif.info["duration"])
+    assert delays == [40] * 6
+    panels = frames[-1].reshape(160, 3, 160, 3).transpose(1, 0, 2, 3)
+    assert not np.array_equal(panels[0], panels[2])  # PD and CTC end in different places
+
+
+def test_frames_of_the_same_seed_are_the_same(tmp_path):
+    from evaluate.runner import RunSpec
+    from evaluate.video import frames
+
+    spec = RunSpec.make("ctc", None, 0.25, 1, duration=0.1)
+    first, second = (list(frames([spec], tmp_path, fps=50, size=(160, 160))) for _ in range(2))
+    assert len(first) == 6 and all(np.array_equal(a, b) for a, b in zip(first, second, strict=True))
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--format", "avi"], "argument --format: invalid choice: 'avi'"),
+    (["--format", "gif", "--fps", "30"], r"--fps: fps of a GIF must give each frame a whole number of 1/100 s"),
+    (["--fps", "120"], r"--fps: fps must be a finite number in \[1, 60\], got 120"),
+    (["--size", "100x100"], r"argument --size: .*size width must be an integer in \[160, 3840\], got 100"),
+    (["--size", "big"], "argument --size: --size must be WIDTHxHEIGHT pixels"),
+    (["--noise", "0,0.25"], "argument --noise: --noise takes one value, got '0,0.25'"),
+    (["--seed", "-1"], "argument --seed: --seed must be an integer >= 0, got '-1'"),
+    (["--controllers", "pid"], "cannot use controller 'pid'"),
+])
+def test_video_command_names_a_bad_option_and_exits_2(tmp_path, capsys, argv, message):
+    from evaluate.cli import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["video", "--out", str(tmp_path), *argv])
+    assert exit_.value.code == 2
+    assert re.search(message, capsys.readouterr().err)
+
+
+def test_video_command_refuses_an_output_path_it_cannot_write(tmp_path, capsys):
+    from evaluate.cli import main
+
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(SystemExit) as exit_:
+        main(["video", "--out", str(blocker)])
+    assert exit_.value.code == 2 and f"--out {blocker} is a file, not a folder" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("name", "fps", "message"), [
+    ("run.avi", 25, "video format must be one of mp4, gif, got 'avi'"),
+    ("run.gif", 24, r"fps of a GIF must give each frame a whole number of 1/100 s .* got 24"),
+    ("file/run.mp4", 25, r"video path .*file/run.mp4 cannot be written to \(File exists\)"),
+])
+def test_video_writer_names_what_it_cannot_do(tmp_path, name, fps, message):
+    from evaluate.video import VideoWriter
+
+    (tmp_path / "file").write_text("")
+    with pytest.raises(ValueError, match=message):
+        VideoWriter(tmp_path / name, fps)
