@@ -28,6 +28,7 @@ _DPI = 80  # dots per inch at the default size
 _HISTORY = 7  # per recorded step: tip (3, m), tip error (m), forces (3, N)
 _EPS = 1e-9  # float slack when turning a time into a frame index
 _RGB = np.array([0, 1, 2])
+_POINTS = 400  # most history points drawn per line: more than a panel has pixels across
 
 
 class FrameClock:
@@ -185,8 +186,8 @@ class Renderer:
         return [self._path_trace, self._path_tip, self._error, *self._forces]
 
     def _fit_forces(self, tau: np.ndarray) -> None:
-        """Double the force panel's range (up to ``force_limit``) until it holds ``tau``; a new range
-        needs a new background."""
+        """Double the force panel's range (up to ``force_limit``) until it holds ``tau`` (N); a new
+        range needs a new background."""
         largest = np.nanmax(np.abs(tau), initial=0.0)
         span = self._force_span
         while largest > span and span < self.force_limit:
@@ -230,11 +231,15 @@ class Renderer:
         self._arms.set_data_3d(*arms.T)
         self._joints.set_data_3d(*S.T)
         self._tool.set_data_3d(*np.stack([P, tip]).T)
-        history = self._history[:self._count]
+        if self._count == 0:
+            self.record(tip)
+        stride = -(-self._count // _POINTS)
+        shown = np.r_[0:self._count:stride, self._count - 1]  # every stride-th step and the last
+        history = self._history[shown]
         self._trace.set_data_3d(*history[:, 0:3].T)
         if self.overlay:
-            steps = self.dt * np.arange(self._count)
-            self._fit_forces(history[:, 4:7])
+            steps = self.dt * shown
+            self._fit_forces(self._history[:self._count, 4:7])
             self._path_trace.set_data(*(1e3 * (history[:, 0:3] - self._centre) @ self._plane).T)
             self._path_tip.set_data(*(1e3 * (np.asarray(tip) - self._centre) @ self._plane)[:, None])
             self._error.set_data(steps, 1e3 * history[:, 3])
