@@ -153,32 +153,39 @@ class PSP3Env(gym.Env):
         return sim.obs[0].copy(), float(sim.rewards[0, 0]), terminated, truncated, info
 
     def _watch(self, info: dict, start: bool = False) -> None:
-        """Record the step for the drawing (a new episode if ``start``); in ``human`` mode draw
-        it when a frame is due (or the episode ended), once the wall clock has caught up."""
+        """Record the step for the drawing (a new episode if ``start``); in ``human`` mode show
+        it if a frame is due, or it starts or ends the episode."""
         if self._renderer is None:
             self._renderer = Renderer(self.sim.plant_robot, self.sim.trajectory.tip, human=self.render_mode == "human",
                                       force_limit=self.sim.force_limit, dt=self.sim.dt)
         if start:
             self._renderer.clear_trace()
         self._renderer.record(info["tip"], info["tip_error"], info.get("tau"))
-        frames, t = self._frames, info["time"]
-        if frames is None:
-            return
-        if start:  # the first frame, then the wall clock starts
-            self.render()
-            frames.start(t)
-        elif frames.due(t) or self._ended:
-            frames.wait(t)
-            self.render()
-            frames.shown(t)
+        if self._frames is not None and (start or self._ended or self._frames.due(info["time"])):
+            self._show(info["time"], start)
+
+    def _show(self, t: float, start: bool = False) -> None:
+        """``human``: draw the state of simulated time ``t`` (s) once the wall clock has caught up
+        (the first frame of an episode at once: the wall clock starts after it)."""
+        if not start:
+            self._frames.wait(t)
+        self._renderer.draw(self.sim.state[0, 0:3], self.sim.tip[0])
+        (self._frames.start if start else self._frames.shown)(t)
 
     def render(self):
-        """The current frame, an (H, W, 3) uint8 array (``rgb_array``); draws the window (``human``)."""
+        """The current frame, an (H, W, 3) uint8 array (``rgb_array``). ``human``: the window is
+        drawn by ``reset`` and ``step``; here only if a frame is due (so a call every step does
+        not slow the episode), returning None."""
         if self.render_mode is None:
             gym.logger.warn('render() needs a render_mode, e.g. gym.make("PSP3-v0", render_mode="rgb_array")')
             return None
         if self._renderer is None:
             raise ResetNeeded("call reset() before render(): there is no state to draw yet")
+        if self._frames is not None:
+            t = float(self.sim.trajectory.t[self.sim.step_index[0]])
+            if self._frames.due(t):
+                self._show(t)
+            return None
         return self._renderer.draw(self.sim.state[0, 0:3], self.sim.tip[0])
 
     def close(self):

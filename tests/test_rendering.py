@@ -141,7 +141,8 @@ def test_render_before_reset_says_so():
         env.render()
 
 
-def test_human_mode_headless_draws_at_most_30_frames_a_simulated_second_in_real_time(monkeypatch):
+@pytest.mark.parametrize("user_renders", [False, True])
+def test_human_mode_headless_draws_at_most_30_frames_a_simulated_second_in_real_time(monkeypatch, user_renders):
     import matplotlib
     import matplotlib.pyplot as plt
     previous = matplotlib.get_backend()
@@ -158,13 +159,15 @@ def test_human_mode_headless_draws_at_most_30_frames_a_simulated_second_in_real_
         while not ended:
             obs, _, terminated, truncated, _ = env.step(gravity_pd(env, obs))
             ended = terminated or truncated
+            if user_renders:  # a loop that calls render() every step draws no more frames
+                assert env.render() is None
         wall = time.perf_counter() - start
-        assert env.render() is None  # human mode returns no frame
+        assert env.render() is None
         env.close()
     finally:
         plt.switch_backend(previous)
-    assert drawn == [34, 67, 100, 134, 167, 200, 200]  # the first step past each 1/30 s, then our render()
-    assert len(drawn) - 1 == 0.2 * HUMAN_FPS
+    assert drawn == [34, 67, 100, 134, 167, 200]  # the first step at or after each 1/30 s
+    assert len(drawn) == 0.2 * HUMAN_FPS
     assert wall >= 0.2 - 1e-3  # paced: not faster than the simulated 0.2 s
 
 
