@@ -20,8 +20,7 @@ import controllers
 from evaluate import video
 from evaluate.execution import check_out
 from evaluate.experiments import EXPERIMENTS, default_settings, run
-from evaluate.plan import DEFAULT_SEEDS, Settings
-from evaluate.runner import RunSpec
+from evaluate.plan import DEFAULT_SEEDS
 from psp3_gym import __version__
 from psp3_gym.references import make_reference
 from psp3_gym.rendering import check_size
@@ -254,10 +253,8 @@ def _video(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         fps = video.check_fps(args.fps, args.format)
     except ValueError as exc:
         parser.error(f"--fps: {exc}")
-    settings = Settings(methods=args.methods)
-    specs = [RunSpec.make(name, method, args.noise, args.seed, reference=args.reference, duration=args.duration,
-                          model_error=args.model_error, payload=args.payload)
-             for name in args.controllers for method in settings.methods_of(name)]
+    specs = video.run_specs(args.controllers, args.methods, args.noise, args.seed, reference=args.reference,
+                            duration=args.duration, model_error=args.model_error, payload=args.payload)
     try:
         paths = video.write_videos(specs, args.out, args.format, fps, args.size, args.side_by_side, not args.no_overlay)
     except ImportError as exc:

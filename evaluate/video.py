@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from evaluate.plan import Settings
 from evaluate.runner import RunSpec, build_controller
 from psp3_gym.env import PSP3Env
 from psp3_gym.rendering import FrameClock, Renderer, check_size
@@ -168,6 +169,13 @@ def video_name(specs: Sequence[RunSpec], fmt: str) -> str:
                      for s in specs)
     shared = dataclasses.replace(specs[0], controller="x", method=None).key[2:]
     return f"{names}-{shared}.{fmt}"
+
+
+def run_specs(names: Sequence[str], methods: Sequence[str], noise: float, seed: int, **fields) -> list[RunSpec]:
+    """The runs of the controllers ``names`` (a fuzzy one once per rule-learning method of
+    ``methods``) at Eq. 17 level ``noise`` and ``seed``; ``fields``: further :class:`RunSpec` fields."""
+    settings = Settings(methods=tuple(methods))
+    return [RunSpec.make(name, method, noise, seed, **fields) for name in names for method in settings.methods_of(name)]
 
 
 def write_videos(specs: Sequence[RunSpec], out: Path, fmt: str = "mp4", fps: float = DEFAULT_FPS,
