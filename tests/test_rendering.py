@@ -308,3 +308,20 @@ def test_video_writer_names_what_it_cannot_do(tmp_path, name, fps, message):
     (tmp_path / "file").write_text("")
     with pytest.raises(ValueError, match=message):
         VideoWriter(tmp_path / name, fps)
+
+
+def test_force_panel_doubles_its_range_up_to_the_force_limit_and_a_reset_restores_it():
+    env = PSP3Env(reference=SHORT)
+    env.reset(seed=0)
+    renderer = Renderer(env.robot, env.sim.trajectory.tip, size=(320, 240), force_limit=500.0)
+    q, tip = env.sim.state[0, 0:3], env.sim.tip[0]
+    spans = []
+    for force in (150.0, 300.0, 450.0, 2000.0):
+        renderer.record(tip, 1e-4, np.array([force, -force / 2, 0.0]))
+        before = renderer.draw(q, tip)
+        spans.append(renderer._force_axes.get_ylim())
+    assert spans == [(-200.0, 200.0), (-400.0, 400.0), (-500.0, 500.0), (-500.0, 500.0)]
+    renderer.clear_trace()
+    renderer.record(tip, 1e-4)
+    after = renderer.draw(q, tip)
+    assert renderer._force_axes.get_ylim() == (-200.0, 200.0) and not np.array_equal(before, after)
