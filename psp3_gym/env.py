@@ -13,6 +13,7 @@ from psp3_gym.config import EnvConfig
 from psp3_gym.params import RobotParams
 from psp3_gym.realism import Realism
 from psp3_gym.references import HarmonicReference
+from psp3_gym.rendering import HUMAN_FPS, FrameClock, Renderer, frame_rate
 from psp3_gym.simulation import OBS_SIZE, BatchSimulation, check_actions, reference_info
 
 
@@ -87,10 +88,15 @@ class PSP3Env(gym.Env):
       reset each mass and inertia of the plant is drawn as ``value (1 + beta r)``, ``r ~ U[-1, 1]``.
     - ``realism``: friction, sensor, actuator and tip-force effects, a :class:`psp3_gym.Realism`
       or a preset ``"none"`` (default), ``"mild"``, ``"harsh"`` (``docs/design.md``, "Realism").
-    - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
+    - ``render_mode``: ``None``, ``"rgb_array"`` (``render()`` returns the current frame) or
+      ``"human"`` (a pyplot window drawn at most 30 times per simulated second, in real time).
+
+    ## Rendering
+    ``metadata["render_fps"]`` is ``1 / dt`` (1000 at the default 1 ms), one frame per step, so
+    that ``gymnasium.wrappers.RecordVideo`` keeps real time. See ``docs/design.md``, "Watching the robot".
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 1000}
 
     def __init__(self, noise_level: float = 0.0, reference: str | HarmonicReference = "ellipse",
                  dt: float = 1e-3, force_limit: float = 500.0, substeps: int = 1, force_penalty: float = 0.01,
@@ -109,7 +115,9 @@ class PSP3Env(gym.Env):
         limit = self.sim.force_limit
         self.action_space = spaces.Box(-limit, limit, shape=(3,), dtype=np.float64)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_SIZE,), dtype=np.float64)
+        self.metadata = {**self.metadata, "render_fps": frame_rate(self.sim.dt)}
         self._renderer = None
+        self._frames = FrameClock(min(HUMAN_FPS, 1.0 / self.sim.dt)) if render_mode == "human" else None
         self._ended = True  # until the first reset
         self._plant: dict = {}
         self._rngs: list[np.random.Generator] = []
@@ -130,11 +138,10 @@ class PSP3Env(gym.Env):
         self.sim.reset(self._rngs)
         self._plant = {k: v[0].item() if v.ndim == 1 else tuple(v[0].tolist()) for k, v in self.sim.plant_info.items()}
         self._ended = False
-        if self._renderer is not None:
-            self._renderer.clear_trace()
-            self._renderer.reference_tip = self.sim.trajectory.tip  # this episode's path
         info = self._info()
         info["reference"] = reference_info(self.sim.reference)
+        if self.render_mode is not None:
+            self._watch(info, start=True)
         return self.sim.obs[0].copy(), info
 
     def step(self, action):
@@ -150,17 +157,47 @@ class PSP3Env(gym.Env):
         info = self._info()
         info["tau"] = sim.tau[0].copy()
         info["reward_tip"], info["reward_force"] = float(sim.rewards[0, 1]), float(sim.rewards[0, 2])
-        if self.render_mode == "human":
-            self.render()
+        if self.render_mode is not None:
+            self._watch(info)
         return sim.obs[0].copy(), float(sim.rewards[0, 0]), terminated, truncated, info
 
+    def _watch(self, info: dict, start: bool = False) -> None:
+        """Record the step for the drawing (a new episode if ``start``); in ``human`` mode show
+        it if a frame is due, or it starts or ends the episode."""
+        if start and self._renderer is not None and not np.array_equal(self._renderer.reference_tip,
+                                                                        self.sim.trajectory.tip):
+            self.close()  # a path drawn for this episode: a scene of its own
+        if self._renderer is None:
+            self._renderer = Renderer(self.sim.plant_robot, self.sim.trajectory.tip, human=self.render_mode == "human",
+                                      force_limit=self.sim.force_limit, dt=self.sim.dt)
+        if start:
+            self._renderer.clear_trace()
+        self._renderer.record(info["tip"], info["tip_error"], info.get("tau"))
+        if self._frames is not None and (start or self._ended or self._frames.due(info["time"])):
+            self._show(info["time"], start)
+
+    def _show(self, t: float, start: bool = False) -> None:
+        """``human``: draw the state of simulated time ``t`` (s) once the wall clock has caught up
+        (the first frame of an episode at once: the wall clock starts after it)."""
+        if not start:
+            self._frames.wait(t)
+        self._renderer.draw(self.sim.state[0, 0:3], self.sim.tip[0])
+        (self._frames.start if start else self._frames.shown)(t)
+
     def render(self):
+        """The current frame, an (H, W, 3) uint8 array (``rgb_array``). ``human``: the window is
+        drawn by ``reset`` and ``step``; here only if a frame is due (so a call every step does
+        not slow the episode), returning None."""
         if self.render_mode is None:
             gym.logger.warn('render() needs a render_mode, e.g. gym.make("PSP3-v0", render_mode="rgb_array")')
             return None
         if self._renderer is None:
-            from psp3_gym.rendering import Renderer
-            self._renderer = Renderer(self.sim.plant_robot, self.sim.trajectory.tip, human=self.render_mode == "human")
+            raise ResetNeeded("call reset() before render(): there is no state to draw yet")
+        if self._frames is not None:
+            t = float(self.sim.trajectory.t[self.sim.step_index[0]])
+            if self._frames.due(t):
+                self._show(t)
+            return None
         return self._renderer.draw(self.sim.state[0, 0:3], self.sim.tip[0])
 
     def close(self):
