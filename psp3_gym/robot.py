@@ -12,6 +12,7 @@ from typing import NamedTuple
 import numpy as np
 
 from psp3_gym import _kernels as K
+from psp3_gym import _regressor
 from psp3_gym.params import RobotParams
 from psp3_gym.validation import number
 
@@ -78,6 +79,8 @@ class PSP3Robot:
         """Packed inertial parameters (1, 7) for the kernels."""
         self.limits = K.pack_limits(p.stroke[0], p.stroke[1], p.arm_length, p.singularity_margin_deg)
         """Packed workspace limits for the kernels."""
+        self.rbody = _regressor.pack_rbody(p.gravity, p.sjoint_inertia, p.star_inertia)
+        """Packed gravity and inertias for the regressor kernel (:mod:`psp3_gym._regressor`)."""
 
     # ------------------------------------------------------------------ kinematics
     def forward_kinematics(self, q):
@@ -242,6 +245,29 @@ class PSP3Robot:
         tip_z = P[:, 2] - self._h * R[:, 2, 2]
         V = p.gravity * (p.leg_mass * Q.sum(axis=1) + p.star_mass * P[:, 2] + self.payload * tip_z)
         return V[0] if single else V
+
+    # ------------------------------------------------------------------ parameters
+    @property
+    def theta(self) -> np.ndarray:
+        """The inertial parameters (6,) of :meth:`regressor`: block, S-joint part and star
+        masses (kg), S-joint and star inertia scales (1: this robot's own inertias) and the
+        payload (kg)."""
+        p = self.params
+        return np.array([p.block_mass, p.sjoint_part_mass, p.star_mass, 1.0, 1.0, self.payload])
+
+    def regressor(self, q, dq, v, a):
+        """``Y`` (3, 6) or (N, 3, 6) with ``M(q) a + C(q, dq) v + G(q) = Y theta`` for every ``theta``
+        of :attr:`theta`'s layout (``v`` in m/s, ``a`` in m/s^2; the inertia scales multiply this
+        robot's inertias); ``regressor(q, dq, dq, ddq) @ theta`` is ``inverse_dynamics(q, dq, ddq)``."""
+        Q, single = _batch(q, "q")
+        DQ, _ = _batch(dq, "dq")
+        V, _ = _batch(v, "v")
+        A, _ = _batch(a, "a")
+        for name, arr in (("dq", DQ), ("v", V), ("a", A)):
+            if arr.shape != Q.shape:
+                raise ValueError(f"{name} must have the shape of q, {np.shape(q)}, got {np.shape(locals()[name])}")
+        Y = _regressor.batch_regressor(Q, DQ, V, A, self.geometry, self.rbody)
+        return _unbatch(single, Y)
 
     # ------------------------------------------------------------------ simulation
     def step(self, q, dq, tau, dt: float, substeps: int = 1, start_model=None) -> StepResult:
