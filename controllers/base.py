@@ -14,6 +14,8 @@ from psp3_gym.simulation import OBS_SIZE
 from psp3_gym.validation import integer, number
 
 _FLOAT64 = np.dtype(np.float64)
+DEFAULT_CONTROL_PERIOD = 1e-3
+"""Control period a controller assumes until told otherwise, s (``PSP3-v0``'s default ``dt``)."""
 
 
 def split_observation(observation: np.ndarray):
@@ -67,6 +69,21 @@ def check_observation(observation) -> np.ndarray:
     return obs
 
 
+def episode_mask(episode_start, rows: int) -> np.ndarray:
+    """``episode_start`` as an (rows,) bool array: which rows of a batch start an episode
+    (Stable-Baselines3's ``episode_start``; for one observation, a bool or one entry).
+
+    Raises:
+        ValueError: unless it holds ``rows`` booleans (or 0/1).
+    """
+    mask = np.asarray(episode_start)
+    if mask.ndim == 0:
+        mask = mask.reshape(1)
+    if mask.shape != (rows,) or mask.dtype.kind not in "biuf" or not np.all((mask == 0) | (mask == 1)):
+        raise ValueError(f"episode_start must be {rows} booleans (one per observation row), got {episode_start!r}")
+    return mask.astype(bool)
+
+
 def check_model(model, batch: tuple[int, ...] = ()) -> dict[str, np.ndarray]:
     """``model`` as ``{"M", "C", "G"}`` float64 arrays of shapes ``batch + (3, 3)``,
     ``batch + (3, 3)`` and ``batch + (3,)`` (``batch = (N,)`` for an (N, 15) observation),
@@ -110,7 +127,11 @@ class Controller(ABC):
     - ``requires_fit``: :meth:`fit` must run before ``predict``; such a controller can be
       written with :meth:`save` and read back with :meth:`load`;
     - ``methods``: the rule-learning variants ``make(name, method=m)`` accepts (empty for
-      controllers without one).
+      controllers without one);
+    - ``state_size``: entries of per-episode state it keeps per row (an integral, an
+      estimate; 0: none). Such a state starts from :meth:`initial_state` in every row,
+      advances once per ``predict`` by :attr:`control_period`, and restarts in the rows of
+      ``predict(..., episode_start=mask)`` and of ``reset(mask)``.
     """
 
     #: registry name
@@ -121,9 +142,47 @@ class Controller(ABC):
     requires_fit: bool = False
     #: the values of the ``method`` constructor argument, if it has one
     methods: tuple[str, ...] = ()
+    #: entries of per-row, per-episode state (0: none)
+    state_size: int = 0
+    _control_period: float = DEFAULT_CONTROL_PERIOD
+    _rows: np.ndarray | None = None
 
-    def reset(self) -> None:  # noqa: B027 (a hook: most controllers keep no per-episode state)
-        """Forget any per-episode state (none by default)."""
+    @property
+    def control_period(self) -> float:
+        """Time between two ``predict`` calls, s, in (0, 0.1]: what a stateful law integrates
+        over. The harness and the RL training env set it to the env's ``dt``."""
+        return self._control_period
+
+    @control_period.setter
+    def control_period(self, value: float) -> None:
+        self._control_period = number("control_period", value, 0.0, 0.1, low_open=True)
+
+    def reset(self, mask=None) -> None:
+        """Start new episodes: in every row (``mask`` None: the state is dropped and the next
+        ``predict`` may bring another batch size) or in the rows where the (N,) bool ``mask``
+        is True. Nothing to do for a controller without state."""
+        if mask is None:
+            self._rows = None
+        elif self._rows is not None:
+            self._rows[episode_mask(mask, len(self._rows))] = self.initial_state()
+
+    def initial_state(self) -> np.ndarray:
+        """The state (``state_size``,) every row starts an episode from (zeros by default)."""
+        return np.zeros(self.state_size)
+
+    def row_state(self, rows: int) -> np.ndarray:
+        """The state (rows, ``state_size``) of the running episodes, in place; started from
+        :meth:`initial_state` on first use after :meth:`reset`.
+
+        Raises:
+            ValueError: when ``rows`` differs from the batch size of the running episodes.
+        """
+        if self._rows is None:
+            self._rows = np.tile(self.initial_state(), (rows, 1))
+        elif len(self._rows) != rows:
+            raise ValueError(f"observation batch of {rows} rows differs from the {len(self._rows)} rows of the "
+                             f"running episodes: call reset() before driving other episodes")
+        return self._rows
 
     def fit(self, reference="ellipse", training_noise: float = 0.0, seed: int = 0):
         """Learn from the nominal model on ``reference`` with Eq. 17 training noise of level
@@ -147,8 +206,8 @@ class Controller(ABC):
         """One controller whose ``predict`` on an (N, 15) batch acts, on row ``i``, as
         ``controllers[i]`` would (the episodes of several seeds run as one batch).
 
-        The default serves controllers that all have the same :meth:`config` and no
-        per-row state: the first one. Controllers whose instances differ (fitted ones)
+        The default serves controllers that all have the same :meth:`config`: the first
+        one (its per-row state, if any, is kept per row of the batch). Controllers whose instances differ (fitted ones)
         override it. ValueError if the controllers cannot be stacked.
         """
         if not controllers:
@@ -167,13 +226,20 @@ class Controller(ABC):
                 *, model: dict | None = None) -> tuple[np.ndarray, None]:
         """Actuator forces (N) for ``observation``; ``state`` is unused (no recurrence) and
         returned as ``None``, as Stable-Baselines3 does for feed-forward policies.
+        ``episode_start`` (one bool per row, or None): the rows whose episode starts with
+        this observation; a controller with ``state_size`` restarts their state first.
 
         Raises:
             ValueError: for an observation that is not a finite (15,) or (N, 15) array
-                (:func:`check_observation`) and, for a model-based controller, a ``model``
+                (:func:`check_observation`), an ``episode_start`` that is not one bool per
+                row (:func:`episode_mask`) and, for a model-based controller, a ``model``
                 that is missing or of the wrong shapes (:func:`check_model`).
         """
         observation = check_observation(observation)
+        if episode_start is not None:
+            start = episode_mask(episode_start, 1 if observation.ndim == 1 else len(observation))
+            if self._rows is not None and start.any():
+                self.reset(start)
         if self.uses_model:
             if model is None:
                 raise ValueError(f"controller {self.name!r} needs model=info['model'] (the env's noisy M, C, G)")

@@ -125,6 +125,10 @@ register("ctc", "controllers.classic:CTCController")
 register("t1-fctc", "controllers.fuzzy_ctc:FuzzyCTC", type2=False)
 register("it2-fctc", "controllers.fuzzy_ctc:FuzzyCTC", type2=True)
 register("pd-g", "controllers.classic:PDGravityController")
+register("pid-g", "controllers.classic:PIDGravityController")
+register("ctc-i", "controllers.classic:CTCController", ki=300.0)
+register("smc", "controllers.sliding_mode:SlidingModeController")
+register("adaptive-ctc", "controllers.adaptive:AdaptiveCTC")
 register("rl:", "controllers.rl.agent:RLController.load")
 
 for _entry_point in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):

@@ -238,6 +238,7 @@ def run_episode(env: PSP3Env, controller: controllers.Controller, seed: int) -> 
     robot, noise = env.robot, env.sim.noise_level
     timing_rng = np.random.default_rng(seed)
     perturb_model(*robot.dynamics(obs[0:3], obs[3:6]), noise, timing_rng)
+    controller.control_period = env.sim.dt
     controller.predict(obs, model=info["model"])
     controller.reset()
     rows: dict[str, list] = {k: [] for k in ("tip", "tip_ref", "tip_error", "q", "q_ref", "tau", "step_time", "width")}
@@ -262,9 +263,11 @@ def run_episode(env: PSP3Env, controller: controllers.Controller, seed: int) -> 
 def run_batch_episode(env: PSP3VectorEnv, controller: controllers.Controller, seeds: Sequence[int]) -> list[Episode]:
     """Drive the copies of ``env`` (copy ``i`` reset with ``seeds[i]``) in lockstep until every
     episode has ended; ``controller`` acts on the whole batch (see ``Controller.stack``).
-    Each copy's episode is cut where it ended (its later, auto-reset steps are ignored).
+    Each copy's episode is cut where it ended (its later, auto-reset steps are ignored; a
+    controller with per-row state restarts that row with ``episode_start``).
     No step time is measured (it would be the whole batch's)."""
     obs, info = env.reset(seed=list(seeds))
+    controller.control_period = env.sim.dt
     controller.reset()
     n, steps = len(seeds), env.sim.max_steps
     tip, tip_ref, q, q_ref, tau = (np.empty((steps, n, 3)) for _ in range(5))
@@ -272,8 +275,10 @@ def run_batch_episode(env: PSP3VectorEnv, controller: controllers.Controller, se
     width = None
     length = np.zeros(n, dtype=np.int64)
     alive = np.ones(n, dtype=bool)
+    ended = starting = np.zeros(n, dtype=bool)
     for t in range(steps):
-        action, _ = controller.predict(obs, model=info["model"])
+        action, _ = controller.predict(obs, episode_start=starting, model=info["model"])
+        starting = ended  # auto-reset on the step after an episode ends: that observation starts a new one
         w = getattr(controller, "torque_width", None)
         if w is not None:
             width = np.empty((steps, n, 3)) if width is None else width
@@ -282,7 +287,7 @@ def run_batch_episode(env: PSP3VectorEnv, controller: controllers.Controller, se
         tip[t], tip_ref[t], tip_error[t], tau[t] = info["tip"], info["tip_ref"], info["tip_error"], info["tau"]
         q[t], q_ref[t] = obs[:, 0:3], obs[:, 6:9]
         length[alive] += 1
-        ended = alive & (terminated | truncated)
+        ended = terminated | truncated
         alive &= ~ended
         if not alive.any():
             break

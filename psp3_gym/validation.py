@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 import numbers
 
+import numpy as np
+
 
 def _accepted(low: float, high: float, low_open: bool, high_open: bool) -> str:
     """``in [0, 1]``, ``> 0``, ``>= 0`` or ``finite``: the accepted values in words."""
@@ -51,3 +53,21 @@ def integer(name: str, value, low: int = 0, high: int | None = None) -> int:
     if value < low or (high is not None and value > high):
         raise ValueError(f"{name} must be {accepted}, got {value!r}")
     return int(value)
+
+
+def vector(name: str, value, size: int, low: float = -math.inf, *, low_open: bool = False):
+    """``value`` (a number, or ``size`` numbers) as a float array of shape (size,), each entry
+    finite and above ``low`` (strictly with ``low_open``): a diagonal gain.
+
+    Raises:
+        ValueError: naming ``name``, the accepted shapes and range.
+    """
+    accepted = _accepted(low, math.inf, low_open, False)
+    array = np.asarray(value) if not isinstance(value, bool) else np.asarray(value, dtype=object)
+    if array.dtype.kind not in "iuf" or array.shape not in ((), (size,)):
+        raise ValueError(f"{name} must be a number or {size} numbers {accepted}, got {value!r}")
+    array = np.broadcast_to(array.astype(np.float64), (size,)).copy()
+    bad = ~np.isfinite(array) | ((array <= low) if low_open else (array < low))
+    if bad.any():
+        raise ValueError(f"{name} must be a number or {size} numbers {accepted}, got {value!r}")
+    return array
