@@ -8,7 +8,9 @@ excludes 0. The runs are those of ``table2``, ``sweep`` and ``timing``, plus a s
 depends on it, the fuzzy controllers fitted on a richer training reference
 (:data:`RICH_EXCITATION`: does the rules' coverage change a verdict?) and with Eq. 17
 noise on their outputs at run time (the paper's matrices are noisy "during the
-simulations" too).
+simulations" too). The controllers built for uncertainty (:data:`UNCERTAINTY`) run beside
+the paper's: claim 1 (among the paper's controllers) gets a variant against them, and
+claim 6 counts them among the controllers PD must be worse than.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from pathlib import Path
 
 from evaluate import sensitivity
 from evaluate.execution import Job
-from evaluate.plan import BUDGET_MS, FUZZY, PAPER_CONTROLLERS, SWEEP_NOISE, TIMING_SEEDS, Settings
+from evaluate.plan import BUDGET_MS, FUZZY, PAPER_CONTROLLERS, SWEEP_NOISE, TIMING_SEEDS, UNCERTAINTY, Settings
 from evaluate.stats import aggregate, interval, performance_by_seed
 
 RICH_EXCITATION = "random-3"
@@ -38,7 +40,7 @@ CLAIMS = {
 
 def plan(settings: Settings) -> list[Job]:
     """The runs the claims need (sharing those of ``table2``, ``sweep`` and ``timing``)."""
-    base = Settings(PAPER_CONTROLLERS, settings.methods, (0.0, 0.25), settings.seeds, settings.reference,
+    base = Settings((*PAPER_CONTROLLERS, *UNCERTAINTY), settings.methods, (0.0, 0.25), settings.seeds, settings.reference,
                     settings.duration)
     specs = base.specs()
     specs += Settings(("ctc", "t1-fctc", "it2-fctc"), settings.methods, SWEEP_NOISE, settings.seeds,
@@ -123,7 +125,14 @@ def _claim1(records, aggregates, methods) -> dict:
     verdict = "holds" if ctc is not None and not beaten else "fails"
     reason = ("the env hands the CTC the exact nominal model, which is the plant: only the 1 ms hold remains"
               if verdict == "holds" else f"not significantly better than {', '.join(beaten)}")
-    return {"numbers": "; ".join(rows), "verdict": verdict, "reason": reason}
+    variants = []
+    for c in UNCERTAINTY:
+        d = _paired(records, {**NOMINAL, "controller": "ctc", "noise": 0.0}, {**NOMINAL, "controller": c, "noise": 0.0})
+        if d["mean"] is not None:
+            word = {1: "worse than", -1: "better than", 0: "not significantly different from"}[_sign(d)]
+            variants.append(f"{c} {_fmt(_sae(aggregates, c, 0.0), ' m')} (CTC {word} it)")
+    return {"numbers": "; ".join(rows), "verdict": verdict, "reason": reason,
+            "variants": ("against the controllers built for uncertainty: " + "; ".join(variants)) if variants else ""}
 
 
 def _eq18_claim(performance, methods, noise, sigma_cells) -> dict:
@@ -206,7 +215,7 @@ def _claim6(records, aggregates, methods) -> dict:
                        and not e["timing"]), None)
     worst = all(_sign(_paired(records, {**NOMINAL, "controller": "pd", "noise": a},
                                 {**NOMINAL, "controller": c, "method": m, "noise": a})) > 0
-                for a in (0.0, 0.25) for c in ("pd-g", "ctc", "t1-fctc", "it2-fctc")
+                for a in (0.0, 0.25) for c in ("pd-g", "ctc", "t1-fctc", "it2-fctc", *UNCERTAINTY)
                 for m in ((None,) if "fctc" not in c else methods))
     ratio = None if pd is None or pdg is None or not pdg["mean"] else pd["mean"] / pdg["mean"]
     numbers = (f"PD SAE {_fmt(pd, ' m')}, mean tip error {_fmt(mean_error, ' mm')}; PD + gravity SAE "

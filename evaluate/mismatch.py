@@ -5,6 +5,8 @@ error ``beta`` (each mass and inertia of the plant drawn per episode within
 ``+-beta``) without payload, and an unknown payload (kg) at the tool tip without
 structural error. Plus the "paper case": the plant's masses 0.14 % above the model's,
 the mismatch that turns our nearly exact CTC into the paper's Table 2 CTC at alpha = 0.
+With ``adaptive-ctc`` among the controllers and a payload in the sweep, the summary also
+holds its estimates on the largest payload (first seed, alpha = 0) and their figure.
 """
 
 from __future__ import annotations
@@ -12,9 +14,10 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-from evaluate import plots
+from evaluate import adaptation, plots
 from evaluate.execution import Job
 from evaluate.plan import Settings
+from evaluate.runner import RunSpec
 from evaluate.stats import aggregate, performance_by_seed
 
 BETAS = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2)
@@ -25,6 +28,8 @@ PAPER_CASE_MASS_FACTOR = 1 / 0.9986
 """The plant's masses over the model's in the paper case (the model 0.14 % light)."""
 PAPER_CASE = (PAPER_CASE_MASS_FACTOR,) * 3 + (1.0, 1.0)
 """Factors of ``UNCERTAIN_FIELDS`` (block, S-joint part and star masses; the inertias unchanged)."""
+ADAPTIVE = "adaptive-ctc"
+"""The controller whose estimates the summary plots."""
 
 
 def plan(settings: Settings) -> list[Job]:
@@ -48,5 +53,12 @@ def summarize(settings: Settings, records: list[dict], out: Path) -> dict:
             paper_case.append({"controller": e["controller"], "method": e["method"], "noise": e["noise"],
                                "sae": e["measures"]["sae"],
                                "nominal_sae": None if nominal is None else nominal["measures"]["sae"]})
+    figures, estimates = ["mismatch.png"], None
+    if ADAPTIVE in settings.controllers and max(settings.payload) > 0:
+        spec = RunSpec.make(ADAPTIVE, None, 0.0, settings.seeds[0], reference=settings.reference,
+                            duration=settings.duration, payload=max(settings.payload))
+        estimates = adaptation.summarize(spec, out)
+        figures.append(estimates["figure"])
     return {"runs": [r["key"] for r in records], "aggregates": aggregates, "performance": performance_by_seed(records),
-            "paper_case": paper_case, "paper_case_mass_factor": PAPER_CASE_MASS_FACTOR, "figures": ["mismatch.png"]}
+            "paper_case": paper_case, "paper_case_mass_factor": PAPER_CASE_MASS_FACTOR, "estimates": estimates,
+            "figures": figures}

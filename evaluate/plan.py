@@ -18,6 +18,8 @@ DEFAULT_SEEDS = tuple(range(20))
 """Seeds 0-19: a 5-seed interval flips verdicts that 20 seeds decide."""
 PAPER_CONTROLLERS = ("pd", "pd-g", "ctc", "t1-fctc", "it2-fctc")
 """The paper's Table 1 controllers, and PD with gravity compensation beside the literal PD."""
+UNCERTAINTY = ("pid-g", "ctc-i", "smc", "adaptive-ctc")
+"""Controllers built for a plant that differs from the model: integral action, sliding mode, adaptation."""
 FUZZY = ("t1-fctc", "it2-fctc")
 """The controllers whose Eq. 18 the paper compares and whose surfaces it plots."""
 SWEEP_NOISE = tuple(round(0.05 * i, 2) for i in range(11))

@@ -155,3 +155,25 @@ def plot_sensitivity(path: Path, panels: Sequence[dict], defaults: dict, title: 
         fig.colorbar(image, ax=ax, label="Eq. 18 (%), * = 95% CI excludes 0")
     fig.suptitle(title)
     return _save(fig, path)
+
+
+def plot_estimates(path: Path, history, labels: Sequence[str], title: str) -> Path:
+    """An adaptive controller's estimates ``history.theta_hat`` (T, 6) against time, one panel per
+    parameter with the plant's value dashed, the identifiable leg mass (block + 3 S-joint parts)
+    and the tip error (mm, log scale)."""
+    fig = Figure(figsize=(13, 6.4), layout="constrained")
+    t = history.t
+    leg = history.theta_hat[:, 0] + 3 * history.theta_hat[:, 1]
+    panels = [(history.theta_hat[:, j], history.theta[j], labels[j]) for j in range(len(labels))]
+    panels.append((leg, history.theta[0] + 3 * history.theta[1], "leg mass: block + 3 parts (kg)"))
+    for k, (estimate, true, label) in enumerate(panels):
+        ax = fig.add_subplot(2, 4, k + 1)
+        ax.plot(t, estimate, lw=1.2, label="estimate")
+        ax.axhline(true, color="k", ls="--", lw=1, label="plant")
+        ax.set(xlabel="t (s)", title=label)
+        ax.legend(fontsize=7)
+    ax = fig.add_subplot(2, 4, 8)
+    ax.semilogy(t, np.maximum(history.tip_error, 1e-12) * 1e3, lw=0.8)
+    ax.set(xlabel="t (s)", title="tip error (mm)")
+    fig.suptitle(title)
+    return _save(fig, path)

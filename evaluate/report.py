@@ -114,7 +114,21 @@ def _mismatch(exp: dict) -> list[str]:
                       f"{ctc['nominal_sae']['mean']:.4g} m into {ctc['sae']['mean']:.4g} m (paper: {paper} m)"
                       + (": the paper's CTC number is what a model off by a fraction of a percent gives."
                          if close else ", which does not reproduce the paper's number (on this reference).")]
-    return [*lines, "", *_performance(exp["performance"], "Eq. 18 (IT2 vs T1, %) per plant", per_seed=False)]
+    return [*lines, "", *_estimates(exp.get("estimates")),
+            *_performance(exp["performance"], "Eq. 18 (IT2 vs T1, %) per plant", per_seed=False)]
+
+
+def _estimates(est: dict | None) -> list[str]:
+    """The adaptive CTC's final estimates beside the plant's parameters (mismatch experiment)."""
+    if not est:
+        return []
+    run = est["run"]
+    rows = [[name, f"{true:.4g}", f"{final:.4g}"]
+            for name, true, final in zip(est["parameters"], est["theta"], est["final_estimate"], strict=True)]
+    rows.append(["leg mass: block + 3 parts (kg)", f"{est['leg_mass']:.4g}", f"{est['final_leg_mass']:.4g}"])
+    return [f"**Adaptive estimates** of {run['controller']} on a {run['payload']:g} kg payload (seed {run['seed']}, "
+            f"α = 0), at the end of the episode:", "", f"![estimates]({est['figure']})", "",
+            *_table(["parameter", "plant", "estimate"], rows), ""]
 
 
 def _sensitivity(exp: dict) -> list[str]:
