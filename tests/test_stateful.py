@@ -127,3 +127,26 @@ def test_batched_seeds_give_the_runs_of_the_one_episode_loop(tmp_path, controlle
         for measure in ("sae", "joint_sae", "max_tip_error_mm", "rms_force"):
             assert record[measure] == pytest.approx(alone[measure], rel=1e-12, abs=0), measure
     assert len({r["sae"] for r in batch}) == 3
+
+
+def test_residual_base_restarts_its_rows_with_the_copies():
+    """A stateful base under ``TrackingVecEnv``: the second episode (deterministic: no noise, nominal
+    plant) repeats the first one's forces exactly, so the integral restarted with the copies."""
+    pytest.importorskip("stable_baselines3")
+    from controllers.rl.task import ForceMap
+    from controllers.rl.vec_env import TrackingVecEnv
+    from psp3_gym.simulation import BatchSimulation
+
+    sim = BatchSimulation(2, reference=dataclasses.replace(ellipse(), duration=0.05), dt=2e-3)
+    base = controllers.make("pid-g")
+    env = TrackingVecEnv(sim, ForceMap(500.0, base), hold=1)
+    assert base.control_period == 2e-3
+    env.reset()
+    forces, integral = [], 0.0
+    for _ in range(2 * sim.max_steps):
+        env.step(np.zeros((2, 3)))
+        forces.append(sim.tau.copy())
+        integral = max(integral, np.abs(base.row_state(2)).max())
+    forces = np.array(forces)
+    assert integral > 1e-9  # the base really integrated something
+    np.testing.assert_array_equal(forces[sim.max_steps:], forces[:sim.max_steps])

@@ -54,10 +54,10 @@ class TrackingVecEnv(VecEnv):
 
     Args:
         sim: the simulation of the copies (reference, noise, plant, initial error).
-        force_map: learned action -> forces. Its base, if any, acts on the whole batch and is
-            reset by :meth:`reset` only, not when one copy restarts: exactly the single-env
-            behaviour for a base without per-episode state (PD, CTC, the fuzzy CTCs without
-            run-time noise).
+        force_map: learned action -> forces. Its base, if any, acts on the whole batch, is told
+            the env's ``dt`` as its ``control_period`` and is reset by :meth:`reset`; a base with
+            per-row state (``state_size``: ``pid-g``, ``ctc-i``, ``adaptive-ctc``) also restarts
+            the rows of the copies that restart.
         hold: env steps per policy step, >= 1.
         termination_penalty: reward subtracted per remaining policy step on leaving the workspace, >= 0.
     """
@@ -79,6 +79,8 @@ class TrackingVecEnv(VecEnv):
         self.env_time = 0.0
         """Wall time spent in :meth:`reset` and :meth:`step_wait`, s."""
         self._model_base = base is not None and base.uses_model
+        if base is not None:
+            base.control_period = sim.dt  # the base acts once per env step
         self._t_start = time.time()
         self._returns = np.zeros(n)
         self._lengths = np.zeros(n, dtype=np.int64)
@@ -149,6 +151,9 @@ class TrackingVecEnv(VecEnv):
         """Start new episodes in the ``mask`` copies; fills their ``reset_infos``."""
         sim = self.sim
         sim.reset(self.rngs, mask)
+        base = self.force_map.base
+        if base is not None and base.state_size:
+            base.reset(mask)  # its per-row state (an integral, an estimate) restarts with the copy
         self._returns[mask] = 0.0
         self._lengths[mask] = 0
         copies = np.flatnonzero(mask)
