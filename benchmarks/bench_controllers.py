@@ -5,7 +5,12 @@ Rows: ``pd``, ``pd-g``; ``ctc`` (the law alone, on a given model) and ``ctc+mode
 law plus evaluating ``M, C, G`` with ``robot.dynamics`` and the Eq. 17 perturbation, as a
 real CTC must every step: what 0.1.0's ``ctc`` figure measured); ``t1-fctc``, ``it2-fctc``
 (rules fitted at 25 % training noise), ``it2-fctc`` with run-time noise, and a stack of 20
-IT2 controllers (seeds 0-19) on a (20, 15) batch, per call and per row.
+IT2 controllers (seeds 0-19) on a (20, 15) batch, per call and per row. The controllers built
+for uncertainty: ``pid-g``, ``ctc-i`` (law alone, like ``ctc``), ``smc`` (law plus its
+regressor bound, on a given model), ``smc+model`` (plus evaluating the model, as ``ctc+model``)
+and ``adaptive-ctc`` (its regressor and update; it needs no model). Issue 20's goal:
+``adaptive-ctc`` <= 3 x the CTC step, judged against ``ctc+model`` (both evaluate the model
+at the measured state every step); the ratio to the law alone is printed too.
 
 Goals (issue 13) were set on the machine where 0.1.0 measured IT2 21.6, T1 16.1 and CTC
 with its model 15.6 us: IT2 <= 12 us, T1 <= 8 us, IT2 / T1 <= 1.5, CTC law <= 5 us. This
@@ -90,6 +95,12 @@ def main() -> None:
         M, C, G = perturb_model(*robot.dynamics(o[0:3], o[3:6]), 0.25, rng)
         return ctc.predict(o, model={"M": M, "C": C, "G": G})
 
+    pidg, ctci, smc, adaptive = (controllers.make(n) for n in ("pid-g", "ctc-i", "smc", "adaptive-ctc"))
+
+    def smc_with_model(o, _):
+        M, C, G = perturb_model(*robot.dynamics(o[0:3], o[3:6]), 0.25, rng)
+        return smc.predict(o, model={"M": M, "C": C, "G": G})
+
     t1, it2 = fitted("t1-fctc"), fitted("it2-fctc")
     it2_noise = fitted("it2-fctc", runtime_noise=0.25)
     stack = controllers.make("it2-fctc").stack([fitted("it2-fctc", seed=s) for s in range(STACK)])
@@ -99,6 +110,11 @@ def main() -> None:
         "pd-g": (lambda o, m: pdg.predict(o, model=m), single),
         "ctc": (lambda o, m: ctc.predict(o, model=m), single),
         "ctc+model": (ctc_with_model, single),
+        "pid-g": (lambda o, m: pidg.predict(o, model=m), single),
+        "ctc-i": (lambda o, m: ctci.predict(o, model=m), single),
+        "smc": (lambda o, m: smc.predict(o, model=m), single),
+        "smc+model": (smc_with_model, single),
+        "adaptive-ctc": (lambda o, m: adaptive.predict(o), single),
         "t1-fctc": (lambda o, m: t1.predict(o), single),
         "it2-fctc": (lambda o, m: it2.predict(o), single),
         "it2-fctc noise": (lambda o, m: it2_noise.predict(o), single),
@@ -122,6 +138,10 @@ def main() -> None:
     print(f"{'':16s} (ratio: median / 0.1.0 median on this VM; ctc's is to 0.1.0's ctc+model, its only figure)")
     per_row = medians[f"it2 stack {STACK}"] / STACK
     print(f"IT2 stack of {STACK}: {per_row:.2f} us per row ({medians['it2-fctc'] / per_row:.1f} x fewer than single calls)")
+    for row in ("ctc+model", "ctc"):
+        ratio = medians["adaptive-ctc"] / medians[row]
+        goal = " (goal <= 3: " + ("met)" if ratio <= 3 else "NOT met)") if row == "ctc+model" else ""
+        print(f"adaptive-ctc / {row} median ratio: {ratio:.2f}{goal}")
     ratio = medians["it2-fctc"] / medians["t1-fctc"]
     print(f"IT2 / T1 median ratio: {ratio:.2f} (goal <= 1.5; 0.1.0 here "
           f"{base['it2-fctc'] / base['t1-fctc']:.2f}; paper 10)")
