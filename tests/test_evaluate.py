@@ -438,7 +438,7 @@ def test_all_writes_every_file(tmp_path):
     figures = [f for e in results["experiments"].values() for f in e.get("figures", [])]
     assert sorted(figures) == sorted(["sweep.png", "surfaces-max.png", "surfaces-mean.png", "paths-a0-max.png",
                                       "paths-a0-mean.png", "paths-a0.25-max.png", "paths-a0.25-mean.png",
-                                      "mismatch.png"])
+                                      "mismatch.png", "adaptive-estimates.png"])
     for name in figures:
         data = (out / name).read_bytes()
         assert data.startswith(PNG_SIGNATURE) and len(data) > 10_000 and f"]({name})" in report
