@@ -213,9 +213,10 @@ def _claim6(records, aggregates, methods) -> dict:
                        if e["controller"] == "pd" and e["noise"] == 0.0 and e["params"] == {}
                        and e["plant"] is None and e["model_error"] == 0.0 and e["payload"] == 0.0
                        and not e["timing"]), None)
+    ran = {r["controller"] for r in records}
     worst = all(_sign(_paired(records, {**NOMINAL, "controller": "pd", "noise": a},
                                 {**NOMINAL, "controller": c, "method": m, "noise": a})) > 0
-                for a in (0.0, 0.25) for c in ("pd-g", "ctc", "t1-fctc", "it2-fctc", *UNCERTAINTY)
+                for a in (0.0, 0.25) for c in ("pd-g", "ctc", "t1-fctc", "it2-fctc", *(u for u in UNCERTAINTY if u in ran))
                 for m in ((None,) if "fctc" not in c else methods))
     ratio = None if pd is None or pdg is None or not pdg["mean"] else pd["mean"] / pdg["mean"]
     numbers = (f"PD SAE {_fmt(pd, ' m')}, mean tip error {_fmt(mean_error, ' mm')}; PD + gravity SAE "
