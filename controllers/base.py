@@ -207,8 +207,9 @@ class Controller(ABC):
         ``controllers[i]`` would (the episodes of several seeds run as one batch).
 
         The default serves controllers that all have the same :meth:`config`: the first
-        one (its per-row state, if any, is kept per row of the batch). Controllers whose instances differ (fitted ones)
-        override it. ValueError if the controllers cannot be stacked.
+        one (its per-row state, if any, is kept per row of the batch). Controllers whose
+        instances differ (fitted ones) override it. ValueError if the controllers cannot be
+        stacked.
         """
         if not controllers:
             raise ValueError("controllers must hold at least one controller to stack")
