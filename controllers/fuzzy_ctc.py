@@ -33,6 +33,7 @@ from controllers import _fuzzy_kernel
 from controllers.base import Controller, check_observation
 from controllers.classic import CTCController
 from controllers.fuzzy import IntervalFuzzySystem, pack_systems
+from controllers.identification import Differentiator, IdentificationReport, identify_system
 from controllers.rule_learning import SIGMA_PER_SUBDOMAIN, RuleReport, fit_fuzzy_system
 from psp3_gym._rng import Generators
 from psp3_gym.noise import perturb_model
@@ -296,6 +297,31 @@ class FuzzyCTC(_FuzzyStep):
         self.system = system
         return report
 
+    def identify(self, logs, noise: float = 0.0, seed: int = 0, *, ridge: float = 100.0, prior: str | None = "nominal",
+                 bootstrap: int = 100, block: float = 1.0, differentiator: Differentiator | None = None,
+                 settings: dict | None = None) -> IdentificationReport:
+        """Learn the approximators from robot logs by Takagi-Sugeno identification
+        (:func:`controllers.identification.identify_system`, docs/design.md section 3.8).
+
+        logs: ``.npz`` paths or mappings with ``t``, ``q``, ``dq``, ``tau``. noise in [0, 1]:
+        Eq. 17 noise put on the logged forces (seeded by ``seed``). ridge >= 0 (samples) and
+        prior (``"nominal"`` or None): the pull toward the nominal consequents. bootstrap: IT2
+        replicates (>= 2; ignored for T1) over blocks of ``block`` s; the IT2 consequent
+        half-width is ``spread_factor`` bootstrap standard deviations. Returns the report; a
+        fit whose M is not positive definite on its data warns (NotPositiveDefiniteWarning).
+        """
+        system, report = identify_system(
+            logs, n_sets=self.n_sets, sigma_fraction=self.sigma_fraction, blur_fraction=self.blur_fraction,
+            ridge=ridge, prior=prior, noise=noise, seed=seed, bootstrap=bootstrap if self.type2 else 0, block=block,
+            spread_factor=self.spread_factor, differentiator=differentiator)
+        differentiator = differentiator or Differentiator()
+        self.training = {"identified": True, "training_noise": float(noise), "seed": int(seed), "ridge": ridge,
+                         "prior": prior, "bootstrap": report.bootstrap, "block": block,
+                         "differentiator": dataclasses.asdict(differentiator), "report": report.to_dict(),
+                         **(settings or {})}
+        self.system = system
+        return report
+
     def model_intervals(self, observation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper approximations of the 21 model elements at ``observation``
         (without run-time noise; no draw is made)."""
@@ -345,7 +371,7 @@ class FuzzyCTC(_FuzzyStep):
                 config = json.loads(str(data["config"]))
                 system = {k[len("system_"):]: data[k] for k in data.files if k.startswith("system_")}
             training = config.pop("training")
-            ctrl = cls(type2=config.pop("name") == "it2-fctc", **config)
+            ctrl = cls(type2=config.pop("name").startswith("it2-"), **config)
             ctrl.training = training
             ctrl.system = IntervalFuzzySystem.from_dict(system)
         except FileNotFoundError:

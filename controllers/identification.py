@@ -1,0 +1,507 @@
+"""Robot logs and Takagi-Sugeno identification of the fuzzy model from them (docs/design.md, section 3.8).
+
+Logs (:class:`Log`, format ``psp3-log-1``): what a real robot's controller can write down,
+one ``.npz`` file per episode with the arrays ``t`` (T,) s, ``q`` (T, 3) m, ``dq`` (T, 3)
+m/s and ``tau`` (T, 3) N, sampled at a fixed period ``dt``. Row ``k`` holds the state
+observed at ``t[k]`` and the force applied from ``t[k]`` to ``t[k] + dt``.
+:func:`record_log` writes one from ``PSP3-v0`` with any controller of the zoo on any plant
+and path; it reads the observation and ``info["tau"]`` only, never ``info["plant"]``.
+
+Accelerations (:class:`Differentiator`): a Savitzky-Golay derivative of the logged
+velocities (``window`` samples, polynomial ``order``). Its coefficients ``c`` sum to 0, so
+``sum_i c_i dq[k+i] = sum_j w_j (dq[k+j+1] - dq[k+j]) / dt`` with ``w_j = -dt sum_{i<=j} c_i``,
+``sum_j w_j = 1``: the estimate is a weighted mean of the per-step mean accelerations, and
+each of those is caused by the force held over that step. The same weights ``w`` average
+the logged forces, so the force and the acceleration of a regression row belong to the
+same stretch of time (no half-step lag). ``q`` and ``dq`` are smoothed by the same
+window (derivative 0). The first and last ``window // 2`` samples of a log are dropped.
+
+Identification (:func:`identify_system`). With fixed antecedents (the equal-width Gaussian
+partition of the logged inputs, as for :meth:`FuzzyCTC.fit`) and type-1 normalised
+firings ``phi_l(x)``, every model element is ``y_j(x) = sum_l phi_l(x) c_lj``, so
+
+    tau_i = sum_j M_ij(x) ddq_j + sum_j C_ij(x) dq_j + G_i(x)
+
+is linear in the consequents. ``M`` is parametrised by its upper triangle (6 per rule:
+symmetric by construction), ``C`` by its 9 elements and ``G`` by 3: 18 unknowns per rule,
+288 for 16 rules. The fit minimises
+
+    sum_k |tau_k - tau_hat_k|^2 + ridge * sum_p d_p (theta_p - theta0_p)^2
+
+with ``d_p`` the mean square of the regressor column of ``p``'s element over the data (so
+``ridge`` counts in samples: a prior worth ``ridge`` rows of data) and ``theta0`` the
+prior: the nominal consequents (``prior="nominal"``: the same fuzzy system fitted by least
+squares to the nominal formulas at the logged states) or zero (``prior=None``).
+
+IT2 footprint (``bootstrap > 0``): a block bootstrap. The logs are cut into blocks of
+``block`` seconds; each replicate redraws as many blocks with replacement and refits; the
+consequent half-width is ``spread_factor`` times the standard deviation of the replicates.
+Blocks, not samples, because neighbouring samples share their errors (filter, slow
+servo error), so a sample-wise bootstrap would shrink the spread by the correlation
+length; blocks of logs, not only whole episodes, so that one log still gives an interval.
+
+Random streams: force noise (``noise``, Eq. 17 on the logged forces) from
+``SeedSequence(seed, spawn_key=(16, 0))``, the bootstrap from ``spawn_key=(16, 1)``:
+children of the seed that neither the env (``default_rng(seed)``) nor the fuzzy run-time
+noise (``spawn_key=(0,)``) use.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import tempfile
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+from scipy.signal import savgol_coeffs
+
+from controllers.base import Controller
+from controllers.fuzzy import GaussianGrid, IntervalFuzzySystem
+from controllers.rule_learning import SIGMA_PER_SUBDOMAIN, antecedent_partition
+from psp3_gym.params import RobotParams
+from psp3_gym.robot import PSP3Robot
+from psp3_gym.validation import integer, number
+
+__all__ = [
+    "LOG_FORMAT",
+    "Differentiator",
+    "IdentificationReport",
+    "Log",
+    "NotPositiveDefiniteWarning",
+    "identify_system",
+    "load_log",
+    "record_log",
+    "save_log",
+]
+
+LOG_FORMAT = "psp3-log-1"
+N_JOINTS = 3
+PER_RULE = 18
+"""Unknowns per rule: 6 of the symmetric M, 9 of C, 3 of G."""
+STREAM = 16
+"""First spawn-key entry of this module's random streams (module docstring)."""
+_UPPER = [(a, b) for a in range(3) for b in range(a, 3)]
+
+
+class NotPositiveDefiniteWarning(UserWarning):
+    """The identified M is not positive definite at some training samples."""
+
+
+# ---------------------------------------------------------------------------- logs
+
+@dataclass(frozen=True)
+class Log:
+    """One episode of a robot log: ``t`` (T,) s, ``q`` (T, 3) m, ``dq`` (T, 3) m/s, ``tau``
+    (T, 3) N (force applied from ``t[k]`` to ``t[k] + dt``); validated by :meth:`of`."""
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    tau: np.ndarray
+
+    @property
+    def dt(self) -> float:
+        """Sampling period, s."""
+        return float(self.t[1] - self.t[0])
+
+    @property
+    def seconds(self) -> float:
+        """Logged time, s (T dt)."""
+        return self.t.shape[0] * self.dt
+
+    @classmethod
+    def of(cls, source, name: str = "log") -> Log:
+        """A checked log from a :class:`Log`, a mapping with ``t, q, dq, tau`` or a ``.npz``
+        path; ValueError saying what is wrong."""
+        if isinstance(source, Log):
+            return source
+        if isinstance(source, (str, os.PathLike)):
+            return load_log(source)
+        if not isinstance(source, Mapping):
+            raise ValueError(f"{name} must be a .npz path or a mapping with arrays t, q, dq, tau, got {type(source).__name__}")
+        missing = [k for k in ("t", "q", "dq", "tau") if k not in source]
+        if missing:
+            raise ValueError(f"{name} lacks the arrays {missing} (a log holds t (T,), q, dq and tau (T, 3))")
+        t = np.array(source["t"], dtype=float)
+        if t.ndim != 1 or t.shape[0] < 2:
+            raise ValueError(f"{name}: t must have shape (T,) with T >= 2, got {t.shape}")
+        arrays = {}
+        for key in ("q", "dq", "tau"):
+            a = np.array(source[key], dtype=float)
+            if a.shape != (t.shape[0], N_JOINTS):
+                raise ValueError(f"{name}: {key} must have shape (T, 3) = ({t.shape[0]}, 3) like t, got {a.shape}")
+            arrays[key] = a
+        for key, a in (("t", t), *arrays.items()):
+            bad = np.count_nonzero(~np.isfinite(a))
+            if bad:
+                raise ValueError(f"{name}: {key} has {bad} non-finite entries; a log must be finite")
+        steps = np.diff(t)
+        dt = steps[0]
+        if not dt > 0:
+            raise ValueError(f"{name}: dt = t[1] - t[0] must be > 0, got {dt!r}")
+        if np.max(np.abs(steps - dt)) > 1e-6 * dt:
+            raise ValueError(f"{name}: t must be sampled at a fixed dt (steps from {steps.min():g} to {steps.max():g} s)")
+        for a in (t, *arrays.values()):
+            a.setflags(write=False)
+        return cls(t, arrays["q"], arrays["dq"], arrays["tau"])
+
+
+def save_log(path: str | Path, log) -> Path:
+    """Write ``log`` (a :class:`Log` or mapping) to ``path`` (.npz, format ``psp3-log-1``), atomically."""
+    log = Log.of(log)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile(dir=path.parent, prefix=path.name, suffix=".tmp", delete=False) as fh:
+        np.savez(fh, format=np.array(LOG_FORMAT), t=log.t, q=log.q, dq=log.dq, tau=log.tau)
+    os.replace(fh.name, path)
+    return path
+
+
+def load_log(path: str | Path) -> Log:
+    """Read a log written by :func:`save_log`; ValueError if the file is not one."""
+    path = Path(path)
+    with np.load(path, allow_pickle=False) as data:
+        if "format" not in data.files or str(data["format"]) != LOG_FORMAT:
+            raise ValueError(f"{path} is not a robot log (format {LOG_FORMAT!r})")
+        return Log.of({k: data[k] for k in ("t", "q", "dq", "tau") if k in data.files}, name=str(path))
+
+
+def record_log(controller: Controller, seed: int = 0, **env_kwargs) -> Log:
+    """One episode of ``PSP3-v0`` (``env_kwargs``: reference, plant, noise...) driven by
+    ``controller`` from ``reset(seed=seed)``, logged as a robot would: the observed ``q, dq``
+    and the applied force ``info["tau"]`` of every control step. A terminated episode gives
+    the rows up to its end."""
+    from psp3_gym.env import PSP3Env
+
+    env = PSP3Env(**env_kwargs)
+    controller.reset()
+    obs, info = env.reset(seed=integer("seed", seed))
+    times, rows, forces = [], [], []
+    done = False
+    while not done:
+        action, _ = controller.predict(obs, model=info["model"] if controller.uses_model else None)
+        times.append(info["time"])
+        rows.append(obs[0:6].copy())
+        obs, _, terminated, truncated, info = env.step(action)
+        forces.append(info["tau"])
+        done = terminated or truncated
+    state = np.array(rows)
+    return Log.of({"t": np.array(times), "q": state[:, 0:3], "dq": state[:, 3:6],
+                   "tau": np.array(forces)})
+
+
+# ---------------------------------------------------------------------------- differentiator
+
+@dataclass(frozen=True)
+class Differentiator:
+    """Savitzky-Golay smoothing and derivative of the logged velocities (module docstring).
+
+    window: odd number of samples, >= order + 2 (default 21: 21 ms at 1 ms). order: degree
+    of the local polynomial, >= 1 (default 3).
+    """
+
+    window: int = 21
+    order: int = 3
+
+    def __post_init__(self):
+        integer("order", self.order, 1)
+        window = integer("window", self.window, self.order + 2)
+        if window % 2 == 0:
+            raise ValueError(f"window must be an odd integer >= order + 2 = {self.order + 2}, got {window}")
+
+    def force_weights(self, dt: float) -> np.ndarray:
+        """Weights (window - 1,) of the per-step forces matched to the derivative (sum 1)."""
+        c = savgol_coeffs(self.window, self.order, deriv=1, delta=dt, use="dot")
+        return -dt * np.cumsum(c)[:-1]
+
+    def apply(self, log: Log) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Smoothed ``q``, ``dq``, estimated ``ddq`` and matched forces, (T - window + 1, 3) each."""
+        if log.t.shape[0] < self.window:
+            raise ValueError(f"a log of {log.t.shape[0]} samples is shorter than the differentiator window "
+                             f"({self.window} samples)")
+        smooth = savgol_coeffs(self.window, self.order, deriv=0, use="dot")
+        slope = savgol_coeffs(self.window, self.order, deriv=1, delta=log.dt, use="dot")
+
+        def filt(a, c):
+            return np.stack([np.correlate(a[:, i], c, mode="valid") for i in range(a.shape[1])], axis=1)
+
+        return filt(log.q, smooth), filt(log.dq, smooth), filt(log.dq, slope), filt(log.tau[:-1], self.force_weights(log.dt))
+
+
+# ---------------------------------------------------------------------------- identification
+
+@dataclass(frozen=True)
+class IdentificationReport:
+    """What one identification saw and gave.
+
+    n_logs, n_samples (regression rows per joint), seconds (logged time, s); counts (R,):
+    samples whose most-member rule is each rule; residual_rms (3,) N per joint (on the
+    fit's own data); condition: 2-norm condition number of the regularised, column-scaled
+    normal matrix that was solved (``data_condition``: the same without the ridge, inf when
+    a rule is never reached); min_mass_eigenvalue, kg: smallest eigenvalue of the
+    identified M over the training samples, and not_pd_samples how many have M not positive
+    definite; bootstrap replicates and blocks (0 for a type-1 fit).
+    """
+
+    n_logs: int
+    n_samples: int
+    seconds: float
+    counts: np.ndarray
+    residual_rms: np.ndarray
+    condition: float
+    data_condition: float
+    min_mass_eigenvalue: float
+    not_pd_samples: int
+    ridge: float
+    prior: str | None
+    bootstrap: int
+    blocks: int
+
+    @property
+    def n_reached(self) -> int:
+        """Rules that are the most-member rule of at least one sample."""
+        return int(np.count_nonzero(self.counts))
+
+    @property
+    def positive_definite(self) -> bool:
+        """Whether M is positive definite at every training sample."""
+        return self.not_pd_samples == 0
+
+    def summary(self) -> str:
+        rms = ", ".join(f"{r:.3g}" for r in self.residual_rms)
+        return (f"TS identification from {self.n_logs} logs ({self.seconds:g} s): {self.n_reached}/{self.counts.size} "
+                f"rules reached, residual RMS ({rms}) N, condition {self.condition:.3g} (data {self.data_condition:.3g}), "
+                f"min eig M {self.min_mass_eigenvalue:.4g} kg" +
+                ("" if self.positive_definite else f", NOT positive definite at {self.not_pd_samples} samples"))
+
+    def to_dict(self) -> dict:
+        """JSON-ready fields."""
+        return {"n_logs": self.n_logs, "n_samples": self.n_samples, "seconds": self.seconds,
+                "counts": self.counts.tolist(), "residual_rms": self.residual_rms.tolist(),
+                "condition": self.condition, "data_condition": self.data_condition,
+                "min_mass_eigenvalue": self.min_mass_eigenvalue, "not_pd_samples": self.not_pd_samples,
+                "ridge": self.ridge, "prior": self.prior, "bootstrap": self.bootstrap, "blocks": self.blocks}
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> IdentificationReport:
+        return cls(**{**d, "counts": np.asarray(d["counts"]), "residual_rms": np.asarray(d["residual_rms"])})
+
+
+def _element_map() -> np.ndarray:
+    """(21, 18): the 21 model elements (M, C row-major, G) from the 18 unknowns of a rule."""
+    S = np.zeros((21, PER_RULE))
+    for p, (a, b) in enumerate(_UPPER):
+        S[3 * a + b, p] = S[3 * b + a, p] = 1.0
+    S[9:21, 6:18] = np.eye(12)
+    return S
+
+
+ELEMENTS = _element_map()
+
+
+def _normalised_firing(grid: GaussianGrid, X: np.ndarray) -> np.ndarray:
+    """Type-1 firings (N, R) of the grid's set centres, each row summing to 1."""
+    f, _ = GaussianGrid(grid.means, grid.sigmas).firing(X)
+    return f / f.sum(axis=1, keepdims=True)
+
+
+def _design(phi: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+    """Regressors (N, 3, R * 18): row (k, i) maps the unknowns to the force of joint i at sample k."""
+    n = phi.shape[0]
+    R = np.zeros((n, 3, 21))  # d tau_i / d y_j
+    for i in range(3):
+        R[:, i, 3 * i:3 * i + 3] = ddq
+        R[:, i, 9 + 3 * i:12 + 3 * i] = dq
+        R[:, i, 18 + i] = 1.0
+    return (phi[:, None, :, None] * (R @ ELEMENTS)[:, :, None, :]).reshape(n, 3, -1)
+
+
+def _outputs(theta: np.ndarray, n_rules: int) -> np.ndarray:
+    """The (R, 21) consequents of per-rule unknowns theta (R * 18,)."""
+    return theta.reshape(n_rules, PER_RULE) @ ELEMENTS.T
+
+
+def _ties(grid: GaussianGrid) -> tuple[np.ndarray, np.ndarray]:
+    """``M(q)`` and ``G(q)`` depend on the positions only: the rules that share their two
+    position sets share their M and G unknowns. Returns the 0/1 map (R * 18, P) from the
+    P free unknowns to the per-rule ones, and the element kind (0..17) of each free unknown."""
+    n_rules, k = grid.n_rules, grid.n_sets
+    position = grid.rule_sets[:, 0] * k + grid.rule_sets[:, 1]  # position rule of each rule
+    n_pos = k * k
+    kinds = np.concatenate([np.repeat(np.arange(6), n_pos), np.tile(np.arange(6, 15), n_rules),
+                            np.repeat(np.arange(15, 18), n_pos)])
+    tie = np.zeros((n_rules * PER_RULE, kinds.size))
+    for rule in range(n_rules):
+        a = position[rule]
+        for p in range(6):
+            tie[rule * PER_RULE + p, p * n_pos + a] = 1.0
+        for c in range(9):
+            tie[rule * PER_RULE + 6 + c, 6 * n_pos + rule * 9 + c] = 1.0
+        for g in range(3):
+            tie[rule * PER_RULE + 15 + g, 6 * n_pos + 9 * n_rules + g * n_pos + a] = 1.0
+    return tie, kinds
+
+
+def _scaled_normal(gram: np.ndarray, penalty: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The regularised normal matrix scaled to a unit diagonal, and the column scale."""
+    scale = 1.0 / np.sqrt(np.diag(gram) + penalty)
+    return (gram + np.diag(penalty)) * scale[:, None] * scale[None, :], scale
+
+
+def _solve(gram: np.ndarray, rhs: np.ndarray, penalty: np.ndarray, theta0: np.ndarray) -> np.ndarray:
+    """argmin |A theta - b|^2 + sum_p penalty_p (theta_p - theta0_p)^2 from A^T A and A^T b
+    (Cholesky; the minimum-norm least-squares solution if the problem is singular)."""
+    H, scale = _scaled_normal(gram, penalty)
+    b = (rhs + penalty * theta0) * scale
+    try:
+        z = cho_solve(cho_factor(H), b)
+    except np.linalg.LinAlgError:
+        z = np.linalg.lstsq(H, b, rcond=None)[0]
+    return z * scale
+
+
+def _condition(H: np.ndarray) -> float:
+    """2-norm condition number of a symmetric positive semi-definite matrix (inf if singular)."""
+    eig = np.linalg.eigvalsh(H)
+    return float(eig[-1] / eig[0]) if eig[0] > 0 else float("inf")
+
+
+def nominal_consequents(grid: GaussianGrid, params: RobotParams | None = None) -> np.ndarray:
+    """The prior: unknowns (R * 18,) equal to the nominal ``M, C, G`` at each rule's antecedent
+    centre (the model depends on ``q`` and ``dq`` only through the inputs' differences)."""
+    x = grid.rule_centres()
+    zeros = np.zeros(x.shape[0])
+    q = 0.3 - np.stack([zeros, x[:, 0], x[:, 1]], axis=1)
+    dq = -np.stack([zeros, x[:, 2], x[:, 3]], axis=1)
+    M, C, G = PSP3Robot(params).dynamics(q, dq)
+    rows = np.concatenate([M.reshape(-1, 9), C.reshape(-1, 9), G], axis=1)
+    return (rows @ np.linalg.pinv(ELEMENTS).T).reshape(-1)
+
+
+def _samples(logs: Sequence[Log], differentiator: Differentiator, noise: float, seed: int):
+    """Regression samples of all logs, concatenated: smoothed ``q``, ``dq``, estimated ``ddq``
+    and matched forces (N, 3) each (forces with Eq. 17 noise of level ``noise``), and the
+    number of samples of each log."""
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(STREAM, 0)))
+    parts = []
+    for log in logs:
+        tau = log.tau * (1.0 + noise * rng.uniform(-1.0, 1.0, log.tau.shape)) if noise > 0 else log.tau
+        parts.append(differentiator.apply(Log(log.t, log.q, log.dq, tau)))
+    q, dq, ddq, tau = (np.concatenate(a) for a in zip(*parts, strict=True))
+    return q, dq, ddq, tau, [p[0].shape[0] for p in parts]
+
+
+def _blocks(lengths: Sequence[int], per_block: int) -> list[tuple[int, int]]:
+    """Bootstrap blocks ``(start, stop)`` of ``per_block`` samples over logs of ``lengths``
+    samples laid end to end; no block straddles two logs, a short tail joins its neighbour."""
+    bounds, start = [], 0
+    for n in lengths:
+        edges = [*range(start, start + n, per_block), start + n]
+        if len(edges) > 2 and edges[-1] - edges[-2] < per_block // 2:
+            edges.pop(-2)
+        bounds += list(itertools.pairwise(edges))
+        start += n
+    return bounds
+
+
+def identify_system(logs: Sequence, *, n_sets: int = 2, sigma_fraction: float = SIGMA_PER_SUBDOMAIN,
+                    blur_fraction: float = 0.0, ridge: float = 100.0, prior: str | None = "nominal",
+                    noise: float = 0.0, seed: int = 0, bootstrap: int = 0, block: float = 1.0,
+                    spread_factor: float = 1.0, differentiator: Differentiator | None = None,
+                    nominal: RobotParams | None = None) -> tuple[IntervalFuzzySystem, IdentificationReport]:
+    """Takagi-Sugeno identification of the 21 model elements from robot logs (module docstring).
+
+    logs: non-empty sequence of ``.npz`` paths, mappings (``t, q, dq, tau``) or :class:`Log`, one
+    ``dt``. n_sets, sigma_fraction, blur_fraction: the antecedents (``antecedent_partition``).
+    ridge >= 0: weight of the prior, in samples. prior: ``"nominal"`` (the consequents of
+    ``nominal``, default Table A1) or None (zero). noise in [0, 1]: Eq. 17 noise put on
+    the logged forces before the fit. bootstrap: replicates for the IT2 spreads (0: spreads
+    0, type-1 consequents), else >= 2; block > 0: bootstrap block length, s. spread_factor
+    >= 0: half-width per bootstrap standard deviation. Returns the system and its report;
+    warns (:class:`NotPositiveDefiniteWarning`) when M is not positive definite somewhere
+    on the training samples.
+    """
+    if isinstance(logs, (str, os.PathLike, Mapping, Log)) or not isinstance(logs, Sequence) or len(logs) == 0:
+        raise ValueError("logs must be a non-empty list of .npz paths or of mappings with t, q, dq, tau")
+    logs = [Log.of(log, name=f"logs[{i}]") for i, log in enumerate(logs)]
+    dts = sorted({round(log.dt, 12) for log in logs})
+    if len(dts) > 1:
+        raise ValueError(f"logs must share one dt, got {dts} s")
+    ridge = number("ridge", ridge, 0.0)
+    if prior not in ("nominal", None):
+        raise ValueError(f"prior must be 'nominal' or None, got {prior!r}")
+    noise = number("noise", noise, 0.0, 1.0)
+    seed = integer("seed", seed)
+    bootstrap = integer("bootstrap", bootstrap, 0)
+    if bootstrap == 1:
+        raise ValueError("bootstrap must be 0 (type-1, no spreads) or an integer >= 2 replicates, got 1")
+    block = number("block", block, 0.0, low_open=True)
+    spread_factor = number("spread_factor", spread_factor, 0.0)
+    differentiator = differentiator or Differentiator()
+    dt = logs[0].dt
+
+    q, dq, ddq, tau, lengths = _samples(logs, differentiator, noise, seed)
+    n_rules, n_pos = n_sets ** 4, n_sets ** 2
+    n_unknowns = 9 * n_pos + 9 * n_rules
+    if 3 * q.shape[0] < n_unknowns:
+        need = -(-n_unknowns // 3) + differentiator.window - 1
+        raise ValueError(f"too little data: {q.shape[0]} usable samples x 3 joints for {n_unknowns} consequents "
+                         f"(M and G: 9 x {n_pos} position rules, C: 9 x {n_rules} rules); "
+                         f"log at least {need} samples ({need * dt:g} s at dt = {dt:g} s) "
+                         f"in one log (each log loses {differentiator.window - 1} samples to the differentiator)")
+    X = np.concatenate([q[:, [0, 0]] - q[:, [1, 2]], dq[:, [0, 0]] - dq[:, [1, 2]]], axis=1)
+    grid = antecedent_partition(X, n_sets=n_sets, blur_fraction=blur_fraction, sigma_fraction=sigma_fraction)
+    phi = _normalised_firing(grid, X)
+    tie, kinds = _ties(grid)
+
+    bounds = _blocks(lengths, max(1, round(block / dt)))
+    grams = np.empty((len(bounds), n_unknowns, n_unknowns))
+    rhss = np.empty((len(bounds), n_unknowns))
+    for b, (lo, hi) in enumerate(bounds):
+        A = _design(phi[lo:hi], dq[lo:hi], ddq[lo:hi]).reshape(-1, n_rules * PER_RULE) @ tie
+        grams[b], rhss[b] = A.T @ A, A.T @ tau[lo:hi].reshape(-1)
+    gram, rhs = grams.sum(axis=0), rhss.sum(axis=0)
+
+    mean_square = np.diag(gram) / (3 * q.shape[0])  # of each column
+    penalty = ridge * (np.bincount(kinds, mean_square) / np.bincount(kinds))[kinds]  # d_p: mean over its kind
+    theta0 = np.linalg.pinv(tie) @ nominal_consequents(grid, nominal) if prior == "nominal" else np.zeros(n_unknowns)
+    theta = _solve(gram, rhs, penalty, theta0)
+    condition = _condition(_scaled_normal(gram, penalty)[0])
+    data_condition = _condition(_scaled_normal(gram, np.zeros(n_unknowns))[0]) if np.all(np.diag(gram) > 0) \
+        else float("inf")
+
+    spreads = np.zeros((n_rules, 21))
+    if bootstrap:
+        if len(bounds) < 2:
+            raise ValueError(f"the bootstrap needs at least 2 blocks of block = {block:g} s; the logs give {len(bounds)}: "
+                             "log more or shorten block")
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(STREAM, 1)))
+        draws = np.empty((bootstrap, n_unknowns))
+        for r in range(bootstrap):
+            counts = np.bincount(rng.integers(0, len(bounds), len(bounds)), minlength=len(bounds)).astype(float)
+            draws[r] = _solve(np.tensordot(counts, grams, 1), counts @ rhss, penalty, theta0)
+        spreads = spread_factor * np.abs(_outputs(tie @ draws.std(axis=0, ddof=1), n_rules))
+
+    sq_residual = np.zeros(3)
+    for lo, hi in bounds:
+        sq_residual += np.sum((tau[lo:hi] - _design(phi[lo:hi], dq[lo:hi], ddq[lo:hi]) @ (tie @ theta)) ** 2, axis=0)
+    centres = _outputs(tie @ theta, n_rules)
+    system = IntervalFuzzySystem(grid, centres, spreads)
+    mid = system.midpoint(X)[:, 0:9].reshape(-1, 3, 3)
+    eig_min = np.linalg.eigvalsh(0.5 * (mid + mid.transpose(0, 2, 1)))[:, 0]
+    not_pd = int(np.count_nonzero(eig_min <= 0.0))
+    report = IdentificationReport(
+        n_logs=len(logs), n_samples=int(q.shape[0]), seconds=float(sum(log.seconds for log in logs)),
+        counts=np.bincount(np.argmax(phi, axis=1), minlength=n_rules), residual_rms=np.sqrt(sq_residual / q.shape[0]),
+        condition=condition, data_condition=data_condition, min_mass_eigenvalue=float(eig_min.min()),
+        not_pd_samples=not_pd, ridge=ridge, prior=prior, bootstrap=bootstrap, blocks=len(bounds) if bootstrap else 0)
+    if not_pd:
+        warnings.warn(f"the identified M is not positive definite at {not_pd} of {eig_min.size} training samples "
+                      f"(smallest eigenvalue {eig_min.min():.4g} kg): do not use this fit as it is",
+                      NotPositiveDefiniteWarning, stacklevel=2)
+    return system, report
