@@ -121,6 +121,9 @@ class Controller(ABC):
     requires_fit: bool = False
     #: the values of the ``method`` constructor argument, if it has one
     methods: tuple[str, ...] = ()
+    #: whether :meth:`fit` learns the plant it will control: a harness passes that plant as
+    #: ``fit(env_kwargs={"plant_params": ..., "payload": ...})``
+    learns_plant: bool = False
 
     def reset(self) -> None:  # noqa: B027 (a hook: most controllers keep no per-episode state)
         """Forget any per-episode state (none by default)."""

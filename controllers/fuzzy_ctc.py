@@ -33,7 +33,7 @@ from controllers import _fuzzy_kernel
 from controllers.base import Controller, check_observation
 from controllers.classic import CTCController
 from controllers.fuzzy import IntervalFuzzySystem, pack_systems
-from controllers.identification import Differentiator, IdentificationReport, identify_system
+from controllers.identification import Differentiator, IdentificationReport, excitation_logs, identify_system
 from controllers.rule_learning import SIGMA_PER_SUBDOMAIN, RuleReport, fit_fuzzy_system
 from psp3_gym._rng import Generators
 from psp3_gym.noise import perturb_model
@@ -228,8 +228,8 @@ class FuzzyCTC(_FuzzyStep):
                  runtime_noise: float = 0.0, runtime_seed: int | None = None):
         if not isinstance(type2, (bool, np.bool_)):
             raise ValueError(f"type2 must be True (it2-fctc) or False (t1-fctc), got {type2!r}")
-        if method not in self.methods:
-            raise ValueError(f"method must be one of {', '.join(map(repr, self.methods))}, got {method!r}")
+        if method not in FuzzyCTC.methods:
+            raise ValueError(f"method must be one of {', '.join(map(repr, FuzzyCTC.methods))}, got {method!r}")
         self.type2 = bool(type2)
         self.kp, self.kd = number("kp", kp, 0.0), number("kd", kd, 0.0)
         self.n_sets, self.method = integer("n_sets", n_sets, 1), method
@@ -379,6 +379,64 @@ class FuzzyCTC(_FuzzyStep):
         except Exception as exc:
             raise ValueError(f"{path} is not a fuzzy CTC file written by FuzzyCTC.save ({exc})") from exc
         return ctrl
+
+
+class IdentifiedFuzzyCTC(FuzzyCTC):
+    """Fuzzy CTC identified from logs of the plant it controls (``t1-fctc-id``, ``it2-fctc-id``).
+
+    :meth:`fit` records :func:`~controllers.identification.excitation_logs` on the plant
+    given by ``env_kwargs`` (``plant_params``, ``payload``: the harness passes the plant of
+    the evaluation episode, ``learns_plant``) and identifies from them with
+    :meth:`FuzzyCTC.identify`, the Eq. 17 ``training_noise`` put on the logged forces.
+
+    Args (beyond :class:`FuzzyCTC`'s, which has no ``method`` here):
+        log_seconds: logged time, s, in (0, 400]. log_amplitude: tip excursion of the random
+            paths, m, in (0, 0.023]. ridge, bootstrap, block: as in :meth:`FuzzyCTC.identify`.
+    """
+
+    methods = ()
+    learns_plant = True
+
+    def __init__(self, type2: bool = True, kp: float = 100.0, kd: float = 10.0, n_sets: int = 2,
+                 blur_fraction: float = 0.1, spread_factor: float = 1.0, uncertainty_threshold: float | None = None,
+                 sigma_fraction: float = SIGMA_PER_SUBDOMAIN, runtime_noise: float = 0.0,
+                 runtime_seed: int | None = None, log_seconds: float = 64.0, log_amplitude: float = 0.022,
+                 ridge: float = 30.0, bootstrap: int = 100, block: float = 1.0):
+        super().__init__(type2, kp, kd, n_sets, blur_fraction, spread_factor, "max", uncertainty_threshold,
+                         sigma_fraction, runtime_noise, runtime_seed)
+        self.log_seconds = number("log_seconds", log_seconds, 0.0, 400.0, low_open=True)
+        self.log_amplitude = number("log_amplitude", log_amplitude, 0.0, 0.023, low_open=True)
+        self.ridge = number("ridge", ridge, 0.0)
+        self.bootstrap = integer("bootstrap", bootstrap, 2)
+        self.block = number("block", block, 0.0, low_open=True)
+
+    @property
+    def name(self) -> str:  # type: ignore[override]
+        return super().name + "-id"
+
+    def fit(self, reference="ellipse", training_noise: float = 0.0, seed: int = 0,
+            env_kwargs: dict | None = None, excitation=None) -> IdentificationReport:
+        """Identify from ``log_seconds`` of logs of the plant ``env_kwargs`` (``plant_params``,
+        ``payload``; default nominal), forces with Eq. 17 noise ``training_noise``, seeded by
+        ``seed``. ``reference`` (the evaluation path) is not logged; ``excitation`` is refused."""
+        env_kwargs = dict(env_kwargs or {})
+        other = sorted(set(env_kwargs) - {"plant_params", "payload"})
+        if other or excitation is not None:
+            raise ValueError(f"{self.name} logs random paths on a plant: env_kwargs may set only plant_params and "
+                             f"payload, got {other}, and excitation must be None")
+        logs = excitation_logs(integer("seed", seed), self.log_seconds, self.log_amplitude, **env_kwargs)
+        plant = env_kwargs.get("plant_params")
+        return self.identify(list(logs), training_noise, seed, ridge=self.ridge, bootstrap=self.bootstrap,
+                             block=self.block, settings={
+                                 "evaluation_reference": make_reference(reference).name, "log_seconds": self.log_seconds,
+                                 "log_amplitude": self.log_amplitude, "payload": float(env_kwargs.get("payload", 0.0)),
+                                 "plant_params": None if plant is None else plant.to_dict()})
+
+    def config(self) -> dict:
+        config = super().config()
+        del config["method"]
+        return {**config, "log_seconds": self.log_seconds, "log_amplitude": self.log_amplitude, "ridge": self.ridge,
+                "bootstrap": self.bootstrap, "block": self.block}
 
 
 class FuzzyCTCStack(_FuzzyStep):

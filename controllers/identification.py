@@ -48,7 +48,10 @@ noise (``spawn_key=(0,)``) use.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import itertools
+import math
 import os
 import tempfile
 import warnings
@@ -64,6 +67,7 @@ from controllers.base import Controller
 from controllers.fuzzy import GaussianGrid, IntervalFuzzySystem
 from controllers.rule_learning import SIGMA_PER_SUBDOMAIN, antecedent_partition
 from psp3_gym.params import RobotParams
+from psp3_gym.references import random_smooth
 from psp3_gym.robot import PSP3Robot
 from psp3_gym.validation import integer, number
 
@@ -73,6 +77,7 @@ __all__ = [
     "IdentificationReport",
     "Log",
     "NotPositiveDefiniteWarning",
+    "excitation_logs",
     "identify_system",
     "load_log",
     "record_log",
@@ -193,6 +198,34 @@ def record_log(controller: Controller, seed: int = 0, **env_kwargs) -> Log:
     state = np.array(rows)
     return Log.of({"t": np.array(times), "q": state[:, 0:3], "dq": state[:, 3:6],
                    "tau": np.array(forces)})
+
+
+LOG_SEED_BASE = 10_000
+"""Log episode ``j`` of :func:`excitation_logs` for seed ``s`` uses env seed and path seed
+``LOG_SEED_BASE + 100 s + j``: never an evaluation seed (those are small)."""
+EPISODE_SECONDS = 4.0
+"""Length of one excitation episode, s (one period of the random paths)."""
+
+
+@functools.lru_cache(maxsize=8)
+def excitation_logs(seed: int, seconds: float = 64.0, amplitude: float = 0.022, plant_params: RobotParams | None = None,
+                    payload: float = 0.0) -> tuple[Log, ...]:
+    """Logs of the noise-free nominal CTC on random smooth paths (``random_smooth`` with tip
+    excursions up to ``amplitude`` m) on the given plant: ``seconds`` in total, in episodes of
+    :data:`EPISODE_SECONDS` (the last one shorter if needed), episode ``j`` seeded (env and path)
+    ``LOG_SEED_BASE + 100 seed + j``. Memoised (read-only logs)."""
+    from controllers.classic import CTCController
+
+    seed = integer("seed", seed)
+    seconds = number("seconds", seconds, 0.0, 100 * EPISODE_SECONDS, low_open=True)
+    logs = []
+    for j in range(math.ceil(seconds / EPISODE_SECONDS - 1e-9)):
+        path_seed = LOG_SEED_BASE + 100 * seed + j
+        duration = min(EPISODE_SECONDS, seconds - j * EPISODE_SECONDS)
+        reference = dataclasses.replace(random_smooth(seed=path_seed, amplitude=amplitude), duration=duration)
+        logs.append(record_log(CTCController(), seed=path_seed, reference=reference, plant_params=plant_params,
+                               payload=payload))
+    return tuple(logs)
 
 
 # ---------------------------------------------------------------------------- differentiator

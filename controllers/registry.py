@@ -124,6 +124,8 @@ register("pd", "controllers.classic:PDController")
 register("ctc", "controllers.classic:CTCController")
 register("t1-fctc", "controllers.fuzzy_ctc:FuzzyCTC", type2=False)
 register("it2-fctc", "controllers.fuzzy_ctc:FuzzyCTC", type2=True)
+register("t1-fctc-id", "controllers.fuzzy_ctc:IdentifiedFuzzyCTC", type2=False)
+register("it2-fctc-id", "controllers.fuzzy_ctc:IdentifiedFuzzyCTC", type2=True)
 register("pd-g", "controllers.classic:PDGravityController")
 register("rl:", "controllers.rl.agent:RLController.load")
 

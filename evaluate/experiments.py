@@ -16,7 +16,7 @@ import numpy as np
 
 from evaluate import claims, mismatch, plots, report, sensitivity, storage
 from evaluate.execution import Job, Tally, execute_jobs
-from evaluate.plan import BUDGET_MS, FUZZY, PAPER_CONTROLLERS, SWEEP_NOISE, TIMING_SEEDS, Experiment, Settings
+from evaluate.plan import BUDGET_MS, FUZZY, IDENTIFIED, PAPER_CONTROLLERS, SWEEP_NOISE, TIMING_SEEDS, Experiment, Settings
 from evaluate.runner import RunSpec, fitted_controller
 from evaluate.stats import aggregate, performance_by_seed
 from psp3_gym import __version__
@@ -129,7 +129,7 @@ EXPERIMENTS: dict[str, Experiment] = {
     "timing": Experiment(PAPER_CONTROLLERS, (0.25,), TIMING_SEEDS, _timing_runs, _timing),
     "paths": Experiment(PAPER_CONTROLLERS, (0.0, 0.25), 1, _path_runs, _paths),
     "surfaces": Experiment(FUZZY, (0.25,), 1, lambda settings: [], _surfaces),
-    "mismatch": Experiment(PAPER_CONTROLLERS, (0.0, 0.25), None, mismatch.plan, mismatch.summarize),
+    "mismatch": Experiment((*PAPER_CONTROLLERS, *IDENTIFIED), (0.0, 0.25), None, mismatch.plan, mismatch.summarize),
     "sensitivity": Experiment(FUZZY, (0.0, 0.25), None, sensitivity.plan, sensitivity.summarize),
     "claims": Experiment(PAPER_CONTROLLERS, (0.0, 0.25), None, claims.plan, claims.summarize),
 }

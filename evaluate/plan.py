@@ -20,6 +20,8 @@ PAPER_CONTROLLERS = ("pd", "pd-g", "ctc", "t1-fctc", "it2-fctc")
 """The paper's Table 1 controllers, and PD with gravity compensation beside the literal PD."""
 FUZZY = ("t1-fctc", "it2-fctc")
 """The controllers whose Eq. 18 the paper compares and whose surfaces it plots."""
+IDENTIFIED = ("t1-fctc-id", "it2-fctc-id")
+"""The fuzzy CTCs identified from logs of the plant they control (``mismatch``)."""
 SWEEP_NOISE = tuple(round(0.05 * i, 2) for i in range(11))
 """alpha = 0, 0.05, ..., 0.5 (paper Fig. 12)."""
 TIMING_SEEDS = 5

@@ -32,7 +32,7 @@ from evaluate.measures import MEASURES, Episode, summarize
 from psp3_gym import __version__
 from psp3_gym.env import PSP3Env
 from psp3_gym.noise import perturb_model
-from psp3_gym.params import RobotParams
+from psp3_gym.params import UNCERTAIN_FIELDS, RobotParams
 from psp3_gym.references import HarmonicReference, make_reference
 from psp3_gym.vector_env import PSP3VectorEnv
 
@@ -155,11 +155,28 @@ def controller_identity(spec: RunSpec) -> str:
     return _controller_identity(spec.controller, _options(spec.controller_kwargs()))
 
 
+@cache
+def learns_plant(name: str) -> bool:
+    """Whether controller ``name`` learns the plant it controls (``Controller.learns_plant``)."""
+    return bool(getattr(controllers.spec(name).load(), "learns_plant", False))
+
+
+def episode_plant(spec: RunSpec) -> dict:
+    """The plant the episode of ``spec`` runs on, as env arguments (``plant_params``, ``payload``):
+    the harness reads the plant it drew, for a controller that ``learns_plant`` to log it."""
+    _, info = PSP3Env(**spec.env_kwargs()).reset(seed=spec.seed)
+    plant = info["plant"]
+    params = dataclasses.replace(RobotParams(), **{k: plant[k] for k in UNCERTAIN_FIELDS})
+    return {"plant_params": params, "payload": float(plant["payload"])}
+
+
 def fit_settings(spec: RunSpec) -> dict:
-    """What a fitted controller of ``spec`` is trained with (the plant plays no part: training
-    uses the nominal model)."""
+    """What a fitted controller of ``spec`` is trained with: the plant plays no part (training
+    uses the nominal model) unless the controller ``learns_plant``."""
+    plant = {"model_error": spec.model_error, "payload": spec.payload, "plant": spec.plant} \
+        if learns_plant(spec.controller) else {}
     return {"controller": controller_identity(spec), "reference": spec.reference, "duration": spec.duration,
-            "training_noise": spec.noise, "seed": spec.seed, "fit": dict(spec.fit), "psp3": __version__}
+            "training_noise": spec.noise, "seed": spec.seed, "fit": dict(spec.fit), "psp3": __version__, **plant}
 
 
 def fingerprint(spec: RunSpec) -> str:
@@ -168,8 +185,10 @@ def fingerprint(spec: RunSpec) -> str:
 
 
 def model_path(out: Path, spec: RunSpec) -> Path:
-    """File of the fitted controller of ``spec`` (shared by the runs that differ only in the plant or timing)."""
-    tag = dataclasses.replace(spec, model_error=0.0, payload=0.0, plant=None).setting_tag
+    """File of the fitted controller of ``spec`` (shared by the runs that differ only in the plant,
+    unless it ``learns_plant``, or in timing)."""
+    tag = (spec if learns_plant(spec.controller) else dataclasses.replace(spec, model_error=0.0, payload=0.0,
+                                                                          plant=None)).setting_tag
     return Path(out) / "models" / f"{tag}-s{spec.seed}.npz"
 
 
@@ -206,7 +225,9 @@ def fitted_controller(spec: RunSpec, out: Path) -> tuple[controllers.Controller,
             warnings.warn(f"{path} is unreadable ({exc}); refitting", stacklevel=2)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        report = ctrl.fit(reference=spec.make_reference(), training_noise=spec.noise, seed=spec.seed, **dict(spec.fit))
+        plant = {"env_kwargs": episode_plant(spec)} if ctrl.learns_plant else {}
+        report = ctrl.fit(reference=spec.make_reference(), training_noise=spec.noise, seed=spec.seed, **dict(spec.fit),
+                          **plant)
     fit_warnings = sorted({f"{w.category.__name__}: {w.message}" for w in caught})
     ctrl.save(path)
     rules = report.summary() if hasattr(report, "summary") else None

@@ -1,0 +1,345 @@
+"""Tests of the robot logs and the Takagi-Sugeno identification (controllers/identification.py,
+FuzzyCTC.identify, the identified variants in the harness)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import controllers
+from controllers.classic import CTCController, PDController
+from controllers.fuzzy_ctc import FuzzyCTC, fuzzy_inputs
+from controllers.identification import (
+    ELEMENTS,
+    LOG_SEED_BASE,
+    Differentiator,
+    Log,
+    NotPositiveDefiniteWarning,
+    _design,
+    _normalised_firing,
+    _ties,
+    excitation_logs,
+    identify_system,
+    load_log,
+    record_log,
+    save_log,
+)
+from controllers.rule_learning import antecedent_partition
+from evaluate.runner import RunSpec, episode_plant, fit_settings, model_path
+from psp3_gym.env import PSP3Env
+from psp3_gym.params import RobotParams
+from psp3_gym.references import ellipse, random_smooth
+
+DT = 1e-3
+
+
+@pytest.fixture(scope="module")
+def nominal_logs():
+    """8 s of the nominal CTC on two random paths of the nominal plant."""
+    return list(excitation_logs(0, 8.0))
+
+
+@pytest.fixture(scope="module")
+def payload_logs():
+    return list(excitation_logs(0, 8.0, payload=2.0))
+
+
+def _toy_log(n=400, seed=0):
+    rng = np.random.default_rng(seed)
+    t = DT * np.arange(n)
+    q = 0.3 + 0.01 * np.sin(np.outer(t, [3.0, 4.0, 5.0]))
+    return {"t": t, "q": q, "dq": np.gradient(q, DT, axis=0), "tau": rng.normal(size=(n, 3))}
+
+
+# ---------------------------------------------------------------------- logs
+
+def test_log_roundtrip(tmp_path):
+    log = Log.of(_toy_log())
+    path = save_log(tmp_path / "ep0.npz", log)
+    back = load_log(path)
+    for key in ("t", "q", "dq", "tau"):
+        np.testing.assert_array_equal(getattr(back, key), getattr(log, key))
+    assert back.dt == pytest.approx(DT) and back.seconds == pytest.approx(0.4)
+    np.savez(tmp_path / "other.npz", t=log.t)
+    with pytest.raises(ValueError, match="not a robot log"):
+        load_log(tmp_path / "other.npz")
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    (lambda d: d.update(q=d["q"][:-1]), r"q must have shape \(T, 3\) = \(400, 3\)"),
+    (lambda d: d.update(tau=d["tau"][:, :2]), r"tau must have shape \(T, 3\)"),
+    (lambda d: d["dq"].__setitem__((5, 1), np.nan), "dq has 1 non-finite entries"),
+    (lambda d: d.update(t=-d["t"]), "dt = t\\[1\\] - t\\[0\\] must be > 0"),
+    (lambda d: d["t"].__setitem__(7, d["t"][7] + 3e-4), "fixed dt"),
+    (lambda d: d.pop("tau"), r"lacks the arrays \['tau'\]"),
+])
+def test_bad_logs_are_refused(change, message):
+    log = _toy_log()
+    change(log)
+    with pytest.raises(ValueError, match=message):
+        identify_system([log])
+
+
+def test_too_little_data_says_how_much_is_needed():
+    # 180 unknowns (9 x 4 for M, G; 9 x 16 for C) / 3 joints = 60 samples, + 20 lost to the 21-sample window
+    with pytest.raises(ValueError, match=r"too little data: 40 usable samples .* log at least 80 samples \(0.08 s"):
+        identify_system([_toy_log(60)])
+    with pytest.raises(ValueError, match="shorter than the differentiator window"):
+        identify_system([_toy_log(15)])
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"ridge": -1.0}, "ridge must be a finite number >= 0"),
+    ({"prior": "zero"}, "prior must be 'nominal' or None"),
+    ({"bootstrap": 1}, "bootstrap must be 0"),
+    ({"noise": 1.5}, r"noise must be a finite number in \[0, 1\]"),
+    ({"block": 0.0}, "block must be a finite number > 0"),
+])
+def test_bad_settings_are_refused(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        identify_system([_toy_log()], **kwargs)
+
+
+def test_logs_must_be_a_list_with_one_dt():
+    with pytest.raises(ValueError, match="non-empty list"):
+        identify_system([])
+    with pytest.raises(ValueError, match="non-empty list"):
+        identify_system(_toy_log())
+    slow = _toy_log()
+    slow["t"] = 2 * slow["t"]
+    with pytest.raises(ValueError, match="share one dt"):
+        identify_system([_toy_log(), slow])
+
+
+def test_record_log_is_the_episode_as_observed():
+    """Row k: the observed q, dq before step k and the force info["tau"] applied in it."""
+    log = record_log(PDController(), seed=3, reference="random-5", payload=1.0, initial_error=0.004)
+    env = PSP3Env(reference="random-5", payload=1.0, initial_error=0.004)
+    obs, info = env.reset(seed=3)
+    pd = PDController()
+    q, tau = [], []
+    for _ in range(4000):
+        action, _ = pd.predict(obs)
+        q.append(obs[0:3])
+        obs, _, _, _, info = env.step(action)
+        tau.append(info["tau"])
+    np.testing.assert_array_equal(log.q, np.array(q))
+    np.testing.assert_array_equal(log.tau, np.array(tau))
+    np.testing.assert_allclose(log.t, DT * np.arange(4000), atol=1e-12)
+
+
+# ---------------------------------------------------------------------- differentiator
+
+def test_differentiator_is_exact_on_a_cubic():
+    t = DT * np.arange(200)
+    dq = np.stack([1 + 2 * t - 3 * t**2 + 4 * t**3, np.sin(0 * t), t**2], axis=1)
+    ddq_true = np.stack([2 - 6 * t + 12 * t**2, 0 * t, 2 * t], axis=1)[10:-10]
+    _, smooth, ddq, _ = Differentiator(21, 3).apply(Log.of({"t": t, "q": dq, "dq": dq, "tau": dq}))
+    np.testing.assert_allclose(ddq, ddq_true, atol=1e-8)
+    np.testing.assert_allclose(smooth, dq[10:-10], atol=1e-12)
+
+
+def test_matched_forces_explain_the_estimated_acceleration_exactly():
+    """A unit mass pushed by piecewise-constant forces: dq[k+1] - dq[k] = tau[k] dt, so the
+    estimated acceleration equals the matched force for any force sequence."""
+    rng = np.random.default_rng(1)
+    tau = rng.normal(size=(300, 3))
+    dq = np.concatenate([np.zeros((1, 3)), np.cumsum(tau[:-1] * DT, axis=0)])
+    diff = Differentiator(15, 2)
+    assert diff.force_weights(DT).sum() == pytest.approx(1.0, abs=1e-12)
+    _, _, ddq, matched = diff.apply(Log.of({"t": DT * np.arange(300), "q": dq, "dq": dq, "tau": tau}))
+    assert ddq.shape == matched.shape == (286, 3)
+    np.testing.assert_allclose(ddq, matched, atol=1e-9)
+
+
+@pytest.mark.parametrize(("window", "order"), [(20, 3), (3, 3), (21, 0)])
+def test_bad_differentiator(window, order):
+    with pytest.raises(ValueError, match=r"window|order"):
+        Differentiator(window, order)
+
+
+# ---------------------------------------------------------------------- the fit
+
+def test_fit_is_the_ridge_least_squares_solution(nominal_logs):
+    """The identified model's forces on its data are the ridge solution of an independently
+    built dense problem: one row per sample and joint, tau_i = sum_j M_ij ddq_j + C_ij dq_j +
+    G_i, M and G mixtures over the 4 position rules, C over the 16 rules, stacked on
+    sqrt(ridge d_p) I rows (d_p: mean square of the columns of p's element kind), solved by QR."""
+    log = nominal_logs[0]
+    system, report = identify_system([log], ridge=1.0, prior=None, noise=0.2, seed=4)
+    rng = np.random.default_rng(np.random.SeedSequence(4, spawn_key=(16, 0)))
+    noisy = log.tau * (1.0 + 0.2 * rng.uniform(-1.0, 1.0, log.tau.shape))
+    q, dq, ddq, tau = Differentiator().apply(Log(log.t, log.q, log.dq, noisy))
+    X = np.concatenate([q[:, [0, 0]] - q[:, [1, 2]], dq[:, [0, 0]] - dq[:, [1, 2]]], axis=1)
+    grid = antecedent_partition(X, n_sets=2, blur_fraction=0.0)
+    f = np.exp(sum(-0.5 * ((X[:, i, None] - grid.means[i, grid.rule_sets[:, i]]) / grid.sigmas[i, 0]) ** 2
+                   for i in range(4)))
+    phi = f / f.sum(axis=1, keepdims=True)
+    pos = grid.rule_sets[:, 0] * 2 + grid.rule_sets[:, 1]
+    phi_pos = np.stack([phi[:, pos == a].sum(axis=1) for a in range(4)], axis=1)
+    upper = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
+    zero = np.zeros(len(tau))
+    rows = []
+    for i in range(3):
+        m_cols = [phi_pos * ((ddq[:, b] if a == i else zero) + (ddq[:, a] if b == i and a != b else zero))[:, None]
+                  for a, b in upper]
+        c_cols = [phi * (dq[:, b] if a == i else zero)[:, None] for a in range(3) for b in range(3)]
+        g_cols = [phi_pos * (1.0 if g == i else 0.0) for g in range(3)]
+        rows.append(np.concatenate(m_cols + c_cols + g_cols, axis=1))
+    A = np.concatenate(rows)
+    kinds = np.repeat(np.arange(18), [4] * 6 + [16] * 9 + [4] * 3)
+    mean_square = (A**2).mean(axis=0)
+    d = np.array([mean_square[kinds == k].mean() for k in range(18)])[kinds]
+    theta, *_ = np.linalg.lstsq(np.concatenate([A, np.diag(np.sqrt(d))]),
+                                np.concatenate([tau.T.reshape(-1), np.zeros(A.shape[1])]), rcond=None)
+    projection = (A @ theta).reshape(3, -1).T
+    y = system.midpoint(X)
+    fitted = np.einsum("kij,kj->ki", y[:, 0:9].reshape(-1, 3, 3), ddq) + \
+        np.einsum("kij,kj->ki", y[:, 9:18].reshape(-1, 3, 3), dq) + y[:, 18:21]
+    np.testing.assert_allclose(fitted, projection, atol=1e-9 * np.abs(tau).max())
+    np.testing.assert_allclose(report.residual_rms, np.sqrt(np.mean((tau - projection) ** 2, axis=0)), rtol=1e-6)
+    assert report.residual_rms.min() > 1.0  # the noise (up to 20 % of ~87 N) is left in the residual
+
+
+def test_design_and_ties_reproduce_the_force_model(nominal_logs):
+    """The regressors times tied per-rule unknowns equal M ddq + C dq + G of the system they define."""
+    q, dq, ddq, _ = Differentiator().apply(nominal_logs[0])
+    X = fuzzy_inputs(np.concatenate([q, dq], axis=1))
+    grid = antecedent_partition(X)
+    tie, kinds = _ties(grid)
+    theta = np.random.default_rng(0).normal(size=tie.shape[1])
+    y = _normalised_firing(grid, X) @ ((tie @ theta).reshape(16, 18) @ ELEMENTS.T)
+    M, C, G = y[:, 0:9].reshape(-1, 3, 3), y[:, 9:18].reshape(-1, 3, 3), y[:, 18:21]
+    expected = np.einsum("kij,kj->ki", M, ddq) + np.einsum("kij,kj->ki", C, dq) + G
+    np.testing.assert_allclose(_design(_normalised_firing(grid, X), dq, ddq) @ (tie @ theta), expected, rtol=1e-10)
+    np.testing.assert_array_equal(M, M.transpose(0, 2, 1))  # symmetric by construction
+    assert np.bincount(kinds).tolist() == [4] * 6 + [16] * 9 + [4] * 3
+
+
+def test_nominal_plant_is_identified(nominal_logs, robot):
+    """From 8 s of logs G is within 1 % of the formulas along the logged states and M within
+    25 % (the slow paths excite inertia weakly: accelerations below 1 m/s^2), M is positive
+    definite, the forces are explained to a fraction of a newton."""
+    system, report = identify_system(nominal_logs)
+    assert report.n_logs == 2 and report.seconds == pytest.approx(8.0) and report.n_samples == 2 * (4000 - 20)
+    assert report.positive_definite and report.min_mass_eigenvalue > 5.0
+    assert np.all(report.residual_rms < 0.2)
+    log = nominal_logs[1]
+    x = fuzzy_inputs(np.concatenate([log.q, log.dq], axis=1))
+    M, _, G = robot.dynamics(log.q, log.dq)
+    y = system.midpoint(x)
+    assert np.max(np.abs(y[:, 18:21] - G)) < 0.01 * np.max(np.abs(G))
+    assert np.max(np.abs(y[:, 0:9].reshape(-1, 3, 3) - M)) < 0.25 * np.max(np.abs(M))
+
+
+def test_payload_weight_is_found(payload_logs):
+    """Sum of G = total weight: 259.93 N for the robot, plus 2 kg * g = 19.62 N at the tip, which
+    the nominal model lacks; the identified weight recovers more than 80 % of it."""
+    system, _ = identify_system(payload_logs)
+    log = payload_logs[0]
+    g_sum = system.midpoint(fuzzy_inputs(np.concatenate([log.q, log.dq], axis=1)))[:, 18:21].sum(axis=1)
+    total = 9.81 * (3 * RobotParams().leg_mass + RobotParams().star_mass + 2.0)
+    nominal_total = 9.81 * (3 * RobotParams().leg_mass + RobotParams().star_mass)
+    assert total - nominal_total == pytest.approx(19.62)
+    assert np.max(np.abs(g_sum - total)) < 0.2 * (total - nominal_total)
+
+
+def test_it2_spreads_come_from_a_seeded_bootstrap(nominal_logs):
+    clean, rep = identify_system(nominal_logs, bootstrap=20)
+    again, _ = identify_system(nominal_logs, bootstrap=20)
+    np.testing.assert_array_equal(clean.spreads, again.spreads)
+    assert rep.bootstrap == 20 and rep.blocks == 8
+    noisy, _ = identify_system(nominal_logs, bootstrap=20, noise=0.25, seed=0)
+    other, _ = identify_system(nominal_logs, bootstrap=20, noise=0.25, seed=1)
+    assert not np.array_equal(noisy.centres, other.centres)
+    # noisy forces widen the footprint of G several times
+    assert np.median(noisy.spreads[:, 18:21]) > 3 * np.median(clean.spreads[:, 18:21])
+    t1, _ = identify_system(nominal_logs, noise=0.25, seed=0)
+    np.testing.assert_array_equal(t1.centres, noisy.centres)  # the bootstrap draws leave the fit alone
+    assert not t1.spreads.any()
+
+
+def test_bootstrap_needs_two_blocks():
+    with pytest.raises(ValueError, match="at least 2 blocks of block = 1 s; the logs give 1"):
+        identify_system([_toy_log(800)], bootstrap=10)
+
+
+def test_not_positive_definite_is_reported(nominal_logs, robot):
+    """Forces of a robot with M and C negated: the fit follows, and says M is not positive definite."""
+    flipped = []
+    for log in nominal_logs:
+        G = robot.gravity(log.q)
+        flipped.append({"t": log.t, "q": log.q, "dq": log.dq, "tau": 2 * G - log.tau})
+    ctrl = FuzzyCTC(type2=False)
+    with pytest.warns(NotPositiveDefiniteWarning, match="not positive definite at"):
+        report = ctrl.identify(flipped, ridge=0.0, prior=None)
+    assert not report.positive_definite and report.min_mass_eigenvalue < 0
+    assert "NOT positive definite" in report.summary()
+    assert ctrl.training["report"]["not_pd_samples"] == report.not_pd_samples > 0
+
+
+# ---------------------------------------------------------------------- the controller
+
+def test_identified_controller_saves_and_loads(nominal_logs, tmp_path):
+    ctrl = FuzzyCTC(type2=True)
+    paths = [save_log(tmp_path / f"ep{i}.npz", log) for i, log in enumerate(nominal_logs)]
+    report = ctrl.identify(paths, bootstrap=10)
+    back = FuzzyCTC.load(ctrl.save(tmp_path / "id.npz"))
+    assert back.training["report"] == report.to_dict() and back.training["identified"]
+    obs = PSP3Env().reset(seed=0)[0]
+    np.testing.assert_array_equal(back.predict(obs)[0], ctrl.predict(obs)[0])
+
+
+def test_identified_variant_fits_on_the_plant_and_round_trips(tmp_path):
+    ctrl = controllers.make("it2-fctc-id", log_seconds=2.0, bootstrap=4)
+    assert ctrl.learns_plant and ctrl.methods == () and ctrl.name == "it2-fctc-id"
+    plant = {"plant_params": RobotParams().scaled([1.1, 1.0, 0.9, 1.0, 1.0]), "payload": 0.5}
+    report = ctrl.fit(seed=2, env_kwargs=plant)
+    assert report.n_logs == 1 and report.seconds == pytest.approx(2.0)
+    back = type(ctrl).load(ctrl.save(tmp_path / "m.npz"))
+    assert back.name == "it2-fctc-id" and back.type2
+    assert {k: v for k, v in back.config().items() if k != "training"} == \
+        {k: v for k, v in ctrl.config().items() if k != "training"}
+    assert back.training["payload"] == 0.5 and back.training["plant_params"]["block_mass"] == pytest.approx(7.8925)
+    with pytest.raises(ValueError, match="may set only plant_params and payload"):
+        ctrl.fit(env_kwargs={"noise_level": 0.1})
+
+
+def test_excitation_logs_use_their_own_seeds_and_paths():
+    (log,) = excitation_logs(1, 1.0)
+    path = dataclasses.replace(random_smooth(seed=LOG_SEED_BASE + 100, amplitude=0.022), duration=1.0)
+    expected = record_log(CTCController(), seed=LOG_SEED_BASE + 100, reference=path)
+    np.testing.assert_array_equal(log.tau, expected.tau)
+    assert log.t.shape == (1000,)
+
+
+# ---------------------------------------------------------------------- the harness
+
+def test_harness_identifies_on_the_plant_of_the_episode(tmp_path):
+    spec = RunSpec.make("it2-fctc-id", None, 0.0, 3, model_error=0.2)
+    plant = episode_plant(spec)
+    _, info = PSP3Env(model_error=0.2).reset(seed=3)
+    assert plant["plant_params"].block_mass == pytest.approx(info["plant"]["block_mass"])
+    assert plant["plant_params"].star_inertia == pytest.approx(info["plant"]["star_inertia"])
+    assert plant["plant_params"].block_mass != RobotParams().block_mass
+    nominal = dataclasses.replace(spec, model_error=0.0)
+    assert fit_settings(spec) != fit_settings(nominal) and fit_settings(spec)["model_error"] == 0.2
+    assert model_path(tmp_path, spec) != model_path(tmp_path, nominal)
+    formula = RunSpec.make("it2-fctc", "max", 0.0, 3, model_error=0.2)
+    assert fit_settings(formula) == fit_settings(dataclasses.replace(formula, model_error=0.0))
+    assert model_path(tmp_path, formula) == model_path(tmp_path, dataclasses.replace(formula, model_error=0.0))
+
+
+def test_recording_never_reads_the_plant(monkeypatch):
+    """record_log works with an env whose infos have no "plant" entry."""
+    reset, step = PSP3Env.reset, PSP3Env.step
+
+    def hidden(info):
+        return {k: v for k, v in info.items() if k != "plant"}
+
+    monkeypatch.setattr(PSP3Env, "reset", lambda self, **kw: (lambda o, i: (o, hidden(i)))(*reset(self, **kw)))
+    monkeypatch.setattr(PSP3Env, "step", lambda self, a: (lambda *r: (*r[:4], hidden(r[4])))(*step(self, a)))
+    log = record_log(PDController(), seed=0, reference=dataclasses.replace(ellipse(), duration=0.05))
+    assert log.q.shape == (50, 3)
