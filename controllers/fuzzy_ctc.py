@@ -38,9 +38,12 @@ from psp3_gym._rng import Generators
 from psp3_gym.noise import perturb_model
 from psp3_gym.references import HarmonicReference, make_reference
 from psp3_gym.simulation import OBS_SIZE
+from psp3_gym.tasks import TRAINING
 from psp3_gym.validation import integer, number
 
 FILE_FORMAT = "psp3-fuzzy-ctc-1"
+FIT_PATHS = 8
+"""Paths ``fit(reference="random")`` draws from the training distribution by default."""
 NOT_NOMINAL = ("noise_level", "plant_params", "payload", "model_error")
 """Env arguments a training run may not set: it runs noise-free on the nominal model."""
 
@@ -54,6 +57,13 @@ def fuzzy_inputs(observation: np.ndarray) -> np.ndarray:
 def runtime_generator(seed: int) -> np.random.Generator:
     """The run-time noise generator of ``seed`` (module docstring)."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0,)))
+
+
+def path_generator(seed: int) -> np.random.Generator:
+    """The generator of the training paths that ``fit(reference="random", seed=seed)`` draws:
+    ``default_rng(SeedSequence(seed, spawn_key=(1,)))``, independent of the training noise
+    (``default_rng(seed)``) and of the run-time noise."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
 
 
 class _ByValue:
@@ -267,20 +277,32 @@ class FuzzyCTC(_FuzzyStep):
         return self.training.get("seed", 0) if self.runtime_seed is None else self.runtime_seed
 
     def fit(self, reference="ellipse", training_noise: float = 0.0, seed: int = 0,
-            env_kwargs: dict | None = None, excitation=None) -> RuleReport:
+            env_kwargs: dict | None = None, excitation=None, paths: int = FIT_PATHS) -> RuleReport:
         """Learn the approximators from a noise-free CTC run on ``reference`` whose recorded
         matrices carry Eq. 17 noise of level ``training_noise`` in [0, 1] (seeded by ``seed``).
 
+        ``reference`` is a reference (name or :class:`HarmonicReference`), or a path
+        distribution (``"random"``: :data:`psp3_gym.tasks.TRAINING`, or any object with
+        ``draw(rng)``): then ``paths`` (>= 1) paths drawn from it with
+        :func:`path_generator` of ``seed`` are run one after another.
         ``excitation``: further references (a name, a :class:`HarmonicReference` or a
         sequence of them, e.g. ``"random-3"``) run after ``reference`` and learned from
         too, for a richer training set; the report says how many rules were reached.
         """
         extra = [] if excitation is None else _references(excitation)
-        ref = make_reference(reference)
-        X, Y = record_training_data([ref, *extra], training_noise, seed, self.kp, self.kd, env_kwargs)
+        distribution = TRAINING if isinstance(reference, str) and reference == "random" else reference
+        if hasattr(distribution, "draw"):
+            rng = path_generator(integer("seed", seed))
+            drawn = [distribution.draw(rng) for _ in range(integer("paths", paths, 1))]
+            name, duration = "random" if distribution is TRAINING else repr(distribution), sum(r.duration for r in drawn)
+        else:
+            drawn = [make_reference(reference)]
+            name, duration = drawn[0].name, drawn[0].duration
+        X, Y = record_training_data([*drawn, *extra], training_noise, seed, self.kp, self.kd, env_kwargs)
         return self.fit_data(X, Y, training_noise, settings={
-            "reference": ref.name, "reference_duration": ref.duration, "seed": int(seed),
-            "env_kwargs": env_kwargs or {}, "excitation": [r.name for r in extra]})
+            "reference": name, "reference_duration": duration, "seed": int(seed),
+            "env_kwargs": env_kwargs or {}, "excitation": [r.name for r in extra],
+            **({"paths": len(drawn)} if hasattr(distribution, "draw") else {})})
 
     def fit_data(self, X: np.ndarray, Y: np.ndarray, training_noise: float, settings: dict | None = None) -> RuleReport:
         """Learn the approximators from recorded inputs ``X`` (T, 4) and targets ``Y`` (T, 21)

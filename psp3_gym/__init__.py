@@ -10,6 +10,7 @@ from psp3_gym.params import RobotParams
 from psp3_gym.references import HarmonicReference, JointTrajectory, ellipse, figure_eight, make_reference, random_smooth
 from psp3_gym.robot import PSP3Robot
 from psp3_gym.simulation import OBS_SIZE
+from psp3_gym.tasks import TRAINING, PathDistribution, test_set
 from psp3_gym.vector_env import PSP3VectorEnv
 
 __version__ = "0.2.0"
@@ -21,15 +22,18 @@ if "PSP3-v0" not in registry:
 
 __all__ = [
     "OBS_SIZE",
+    "TRAINING",
     "HarmonicReference",
     "JointTrajectory",
     "PSP3Env",
     "PSP3Robot",
     "PSP3VectorEnv",
+    "PathDistribution",
     "RobotParams",
     "__version__",
     "ellipse",
     "figure_eight",
     "make_reference",
     "random_smooth",
+    "test_set",
 ]
