@@ -32,14 +32,17 @@ DESCRIPTIONS = {
     "mismatch": "every controller on plants that differ from its model: structural error beta and payload sweeps",
     "sensitivity": "Eq. 18 over the antecedent width x IT2 blur and x consequent spread (the paper's open choices)",
     "claims": "the paper's seven claims, each with its numbers, 95% intervals and a verdict",
+    "generalisation": "every controller on the 25 held-out test paths: mean tip error and SAE per path family",
     "all": "every experiment but sensitivity on its defaults, and the report",
 }
-IN_ALL = ("table2", "sweep", "timing", "paths", "surfaces", "mismatch", "claims")
+IN_ALL = ("table2", "sweep", "timing", "paths", "surfaces", "mismatch", "claims", "generalisation")
 """The experiments of ``psp3-eval all`` (``sensitivity`` is its own command: a grid of 160 settings)."""
 FIXED_CONTROLLERS = ("surfaces", "sensitivity")
 """Experiments about the two fuzzy controllers only: no ``--controllers``."""
 PLANT_OPTIONS = ("table2", "sweep", "mismatch")
 """Experiments with ``--model-error`` and ``--payload``."""
+TEST_SET = ("generalisation",)
+"""Experiments on the held-out test set (``psp3_gym.tasks.test_set``): no ``--reference``."""
 CONTROL_PERIOD = 1e-3
 """The env's control period, s: a shortened reference must last a multiple of it."""
 
@@ -174,8 +177,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--seeds", type=seed_count, default=DEFAULT_SEEDS, metavar="N",
                        help="number of seeds n: seeds 0..n-1 (seed s: env seed s and training seed s; "
                             f"default {len(DEFAULT_SEEDS)})")
-        p.add_argument("--reference", type=reference_name, default="ellipse", metavar="NAME",
-                       help="ellipse (default), figure-eight, random or random-SEED")
+        if command not in TEST_SET:
+            p.add_argument("--reference", type=reference_name, default="ellipse", metavar="NAME",
+                           help="ellipse (default), figure-eight, random or random-SEED")
         p.add_argument("--duration", type=duration, default=None, metavar="SECONDS",
                        help="shorten the reference to this many seconds (quick runs)")
         p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default results/COMMAND)")
@@ -193,8 +197,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_out(out)
     except ValueError as exc:
         parser.error(str(exc))
-    common = {"methods": args.methods, "seeds": args.seeds, "reference": args.reference, "duration": args.duration}
-    for name in ("controllers", "noise", "model_error", "payload"):
+    common = {"methods": args.methods, "seeds": args.seeds, "duration": args.duration}
+    for name in ("controllers", "noise", "model_error", "payload", "reference"):
         if hasattr(args, name):
             common[name] = getattr(args, name)
     names = IN_ALL if args.command == "all" else (args.command,)

@@ -1,5 +1,5 @@
 """The paper's experiments (Table 2, Fig. 12, Table 3, Figs. 9-10, Fig. 11) and this project's
-(``mismatch``, ``sensitivity``, ``claims``) as sets of runs, and :func:`run`, which executes
+(``mismatch``, ``sensitivity``, ``claims``, ``generalisation``) as sets of runs, and :func:`run`, which executes
 them into an output folder and writes the results, the figures and the report."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evaluate import claims, mismatch, plots, report, sensitivity, storage
+from evaluate import claims, generalisation, mismatch, plots, report, sensitivity, storage
 from evaluate.execution import Job, Tally, execute_jobs
 from evaluate.plan import BUDGET_MS, FUZZY, PAPER_CONTROLLERS, SWEEP_NOISE, TIMING_SEEDS, Experiment, Settings
 from evaluate.runner import RunSpec, fitted_controller
@@ -132,6 +132,7 @@ EXPERIMENTS: dict[str, Experiment] = {
     "mismatch": Experiment(PAPER_CONTROLLERS, (0.0, 0.25), None, mismatch.plan, mismatch.summarize),
     "sensitivity": Experiment(FUZZY, (0.0, 0.25), None, sensitivity.plan, sensitivity.summarize),
     "claims": Experiment(PAPER_CONTROLLERS, (0.0, 0.25), None, claims.plan, claims.summarize),
+    "generalisation": Experiment(PAPER_CONTROLLERS, (0.0, 0.25), None, generalisation.plan, generalisation.summarize),
 }
 """Experiments by subcommand name; ``all`` runs every one on its defaults."""
 

@@ -155,3 +155,29 @@ def plot_sensitivity(path: Path, panels: Sequence[dict], defaults: dict, title: 
         fig.colorbar(image, ax=ax, label="Eq. 18 (%), * = 95% CI excludes 0")
     fig.suptitle(title)
     return _save(fig, path)
+
+
+def plot_generalisation(path: Path, families: Sequence[dict], order: Sequence[str]) -> Path:
+    """Mean tip error (mm, log scale, mean and 95% CI over the seeds) per test-path family in
+    ``order``, one bar per controller (and fit), one row per noise level
+    (:func:`evaluate.generalisation.by_family` entries)."""
+    noises = sorted({e["noise"] for e in families})
+    fig = Figure(figsize=(13, 4.2 * max(len(noises), 1)), layout="constrained")
+    for row, noise in enumerate(noises):
+        ax = fig.add_subplot(len(noises), 1, row + 1)
+        bars: dict[str, dict[str, dict]] = {}
+        for e in families:
+            if e["noise"] == noise and e["measures"]["mean_tip_error_mm"]["mean"]:
+                fit = e["fit"] or {}
+                label = _label(e["controller"], e["method"]) + (f", fit {fit['reference']}" if fit else "")
+                bars.setdefault(label, {})[e["family"]] = e["measures"]["mean_tip_error_mm"]
+        width = 0.8 / max(len(bars), 1)
+        for i, (label, cells) in enumerate(bars.items()):
+            x = np.array([k for k, f in enumerate(order) if f in cells], dtype=float)
+            mean, low, high = _band([cells[f] for f in order if f in cells])
+            ax.bar(x + (i - (len(bars) - 1) / 2) * width, mean, width, yerr=[mean - low, high - mean], capsize=2,
+                   label=label)
+        ax.set(yscale="log", xticks=range(len(order)), xticklabels=list(order), ylabel="mean tip error (mm)",
+               title=f"alpha = {noise:g}: held-out test paths by family")
+        ax.legend(fontsize=7, ncol=3)
+    return _save(fig, path)

@@ -213,6 +213,30 @@ def _surfaces(exp: dict) -> list[str]:
             *_table(["method", "controller", "element", "range", "roughness", "width"], rows), "", *errors]
 
 
+def _generalisation(exp: dict) -> list[str]:
+    families = list(dict.fromkeys(p["family"] for p in exp["paths"]))
+    counts = {f: sum(p["family"] == f for p in exp["paths"]) for f in families}
+
+    def label(e: dict) -> str:
+        fit = e["fit"] or {}
+        return _label(e) + (f", fitted on {fit['reference']}" + (f" ({fit['paths']} paths)" if "paths" in fit else "")
+                            if fit else "")
+
+    cells = {(label(e), e["noise"], e["family"]): e for e in exp["families"]}
+    labels = list(dict.fromkeys(label(e) for e in exp["families"]))
+    lines = ["## Generalisation: held-out test paths", "", "![generalisation](generalisation.png)", "",
+             "Each controller on the fixed test set (" + ", ".join(f"{f}: {counts[f]}" for f in families)
+             + " paths), none of them a training path. Per seed, the mean over a family's paths; mean ± 95% CI "
+             "half-width over the seeds. Fuzzy CTCs fitted on the ellipse (the default) and on paths drawn from "
+             "the training distribution.", ""]
+    for measure, name in (("mean_tip_error_mm", "mean tip error (mm)"), ("sae", "SAE (m)")):
+        for noise in sorted({e["noise"] for e in exp["families"]}):
+            rows = [[lab] + [fmt(cells[lab, noise, f]["measures"][measure], 3) if (lab, noise, f) in cells else "–"
+                             for f in families] for lab in labels]
+            lines += [f"α = {noise:g}, {name} per family:", "", *_table(["controller", *families], rows), ""]
+    return lines
+
+
 def _failures(runs: list[dict]) -> list[str]:
     failed = [r for r in runs if r["status"] != "ok"]
     terminated = [r["key"] for r in runs if r["status"] == "ok" and r["terminated"]]
@@ -228,7 +252,7 @@ def _failures(runs: list[dict]) -> list[str]:
 
 SECTIONS = {"table2": _table2, "timing": _timing, "sweep": _sweep,
             "paths": lambda exp: _figures("Figs. 9-10: followed paths", exp), "surfaces": _surfaces,
-            "mismatch": _mismatch, "sensitivity": _sensitivity, "claims": _claims}
+            "mismatch": _mismatch, "sensitivity": _sensitivity, "claims": _claims, "generalisation": _generalisation}
 """The report's sections, in order, by experiment."""
 
 

@@ -34,6 +34,7 @@ from psp3_gym.env import PSP3Env
 from psp3_gym.noise import perturb_model
 from psp3_gym.params import RobotParams
 from psp3_gym.references import HarmonicReference, make_reference
+from psp3_gym.tasks import TEST_PREFIX, test_path
 from psp3_gym.vector_env import PSP3VectorEnv
 
 
@@ -103,8 +104,8 @@ class RunSpec:
         return f"{self.setting_tag}-s{self.seed}" + ("-timing" if self.timing else "")
 
     def make_reference(self) -> HarmonicReference:
-        """The reference, shortened to ``duration`` if given."""
-        reference = make_reference(self.reference)
+        """The reference (a test-set path by its name, :func:`psp3_gym.tasks.test_set`), shortened to ``duration`` if given."""
+        reference = test_path(self.reference) if self.reference.startswith(TEST_PREFIX) else make_reference(self.reference)
         return reference if self.duration is None else dataclasses.replace(reference, duration=self.duration)
 
     def env_kwargs(self) -> dict:
@@ -157,9 +158,16 @@ def controller_identity(spec: RunSpec) -> str:
 
 def fit_settings(spec: RunSpec) -> dict:
     """What a fitted controller of ``spec`` is trained with (the plant plays no part: training
-    uses the nominal model)."""
+    uses the nominal model; nor does the evaluated reference when ``fit`` names its own)."""
+    spec = _fit_spec(spec)
     return {"controller": controller_identity(spec), "reference": spec.reference, "duration": spec.duration,
             "training_noise": spec.noise, "seed": spec.seed, "fit": dict(spec.fit), "psp3": __version__}
+
+
+def _fit_spec(spec: RunSpec) -> RunSpec:
+    """``spec`` without what its fit does not depend on: the plant, and the reference when ``fit`` names one."""
+    own = {"reference": "fit", "duration": None} if "reference" in dict(spec.fit) else {}
+    return dataclasses.replace(spec, model_error=0.0, payload=0.0, plant=None, **own)
 
 
 def fingerprint(spec: RunSpec) -> str:
@@ -168,8 +176,9 @@ def fingerprint(spec: RunSpec) -> str:
 
 
 def model_path(out: Path, spec: RunSpec) -> Path:
-    """File of the fitted controller of ``spec`` (shared by the runs that differ only in the plant or timing)."""
-    tag = dataclasses.replace(spec, model_error=0.0, payload=0.0, plant=None).setting_tag
+    """File of the fitted controller of ``spec`` (shared by the runs that differ only in the plant or timing,
+    or in the evaluated reference when ``fit`` names its own)."""
+    tag = _fit_spec(spec).setting_tag
     return Path(out) / "models" / f"{tag}-s{spec.seed}.npz"
 
 
@@ -206,7 +215,8 @@ def fitted_controller(spec: RunSpec, out: Path) -> tuple[controllers.Controller,
             warnings.warn(f"{path} is unreadable ({exc}); refitting", stacklevel=2)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        report = ctrl.fit(reference=spec.make_reference(), training_noise=spec.noise, seed=spec.seed, **dict(spec.fit))
+        fit = {"reference": spec.make_reference(), **dict(spec.fit)}  # the fit may name its own reference
+        report = ctrl.fit(training_noise=spec.noise, seed=spec.seed, **fit)
     fit_warnings = sorted({f"{w.category.__name__}: {w.message}" for w in caught})
     ctrl.save(path)
     rules = report.summary() if hasattr(report, "summary") else None

@@ -218,6 +218,8 @@ TEST_FAMILIES: dict[str, tuple[int, dict]] = {
 }
 """Drawn test families: number of paths and the ranges that differ from :data:`TRAINING`
 (each inside the training ranges, so every family is a corner of what training covers)."""
+TEST_PREFIX = "test-"
+"""Names of the drawn test paths start with this (no other reference name does)."""
 PAPER_FAMILY = "paper"
 """The family of the ellipse and the figure-eight."""
 
@@ -233,7 +235,7 @@ def test_set() -> tuple[tuple[str, HarmonicReference], ...]:
     for index, (family, (count, changes)) in enumerate(TEST_FAMILIES.items()):
         distribution = dataclasses.replace(TRAINING, **changes)
         rng = np.random.default_rng(np.random.SeedSequence(TEST_ENTROPY, spawn_key=(index,)))
-        paths += [(family, distribution.draw(rng, name=f"test-{family}-{i}")) for i in range(count)]
+        paths += [(family, distribution.draw(rng, name=f"{TEST_PREFIX}{family}-{i}")) for i in range(count)]
     return tuple(paths)
 
 
