@@ -42,7 +42,7 @@ FIXED_CONTROLLERS = ("surfaces", "sensitivity")
 PLANT_OPTIONS = ("table2", "sweep", "mismatch")
 """Experiments with ``--model-error`` and ``--payload``."""
 TEST_SET = ("generalisation",)
-"""Experiments on the held-out test set (``psp3_gym.tasks.test_set``): no ``--reference``."""
+"""Experiments on the held-out test set (``psp3_gym.tasks.held_out_set``): no ``--reference``."""
 CONTROL_PERIOD = 1e-3
 """The env's control period, s: a shortened reference must last a multiple of it."""
 

@@ -1,6 +1,6 @@
 """``generalisation``: every controller on the held-out test set, per path family.
 
-Every controller runs on each path of :func:`psp3_gym.tasks.test_set` (the ellipse, the
+Every controller runs on each path of :func:`psp3_gym.tasks.held_out_set` (the ellipse, the
 figure-eight and 23 drawn paths in five families), over the seeds, at each noise level.
 The fuzzy CTCs run twice: fitted on the ellipse (the default) and on
 :data:`~controllers.fuzzy_ctc.FIT_PATHS` paths drawn from the training distribution
@@ -22,7 +22,7 @@ from evaluate import plots
 from evaluate.execution import Job
 from evaluate.plan import Settings
 from evaluate.stats import GROUP_FIELDS, aggregate, interval
-from psp3_gym.tasks import test_set
+from psp3_gym.tasks import held_out_set
 
 FITS = ({"reference": "ellipse"}, {"reference": "random", "paths": FIT_PATHS})
 """What a controller that learns is fitted on: the ellipse, and paths drawn from the training distribution."""
@@ -37,7 +37,7 @@ def _learns(name: str) -> bool:
 
 def families() -> dict[str, str]:
     """The family of each test path, by path name."""
-    return {path.name: family for family, path in test_set()}
+    return {path.name: family for family, path in held_out_set()}
 
 
 def plan(settings: Settings) -> list[Job]:
@@ -45,7 +45,7 @@ def plan(settings: Settings) -> list[Job]:
     fixed = tuple(c for c in settings.controllers if not _learns(c))
     learning = tuple(c for c in settings.controllers if _learns(c))
     specs = []
-    for _, path in test_set():
+    for _, path in held_out_set():
         on_path = replace(settings, reference=path.name)
         specs += on_path.specs(fixed)
         for fit in FITS:
@@ -92,5 +92,5 @@ def summarize(settings: Settings, records: list[dict], out: Path) -> dict:
     table = by_family(records)
     plots.plot_generalisation(out / "generalisation.png", table, list(dict.fromkeys(families().values())))
     return {"runs": [r["key"] for r in records], "aggregates": aggregate(records), "families": table,
-            "paths": [{"family": family, "name": path.name, "duration": path.duration} for family, path in test_set()],
+            "paths": [{"family": family, "name": path.name, "duration": path.duration} for family, path in held_out_set()],
             "figures": ["generalisation.png"]}

@@ -34,7 +34,7 @@ from psp3_gym.env import PSP3Env
 from psp3_gym.noise import perturb_model
 from psp3_gym.params import RobotParams
 from psp3_gym.references import HarmonicReference, make_reference
-from psp3_gym.tasks import TEST_PREFIX, test_path
+from psp3_gym.tasks import TEST_PREFIX, held_out_path
 from psp3_gym.vector_env import PSP3VectorEnv
 
 
@@ -104,8 +104,8 @@ class RunSpec:
         return f"{self.setting_tag}-s{self.seed}" + ("-timing" if self.timing else "")
 
     def make_reference(self) -> HarmonicReference:
-        """The reference (a test-set path by its name, :func:`psp3_gym.tasks.test_set`), shortened to ``duration`` if given."""
-        reference = test_path(self.reference) if self.reference.startswith(TEST_PREFIX) else make_reference(self.reference)
+        """The reference (a held-out path by name, :func:`psp3_gym.tasks.held_out_set`), shortened to ``duration`` if given."""
+        reference = held_out_path(self.reference) if self.reference.startswith(TEST_PREFIX) else make_reference(self.reference)
         return reference if self.duration is None else dataclasses.replace(reference, duration=self.duration)
 
     def env_kwargs(self) -> dict:

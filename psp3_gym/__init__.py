@@ -10,7 +10,7 @@ from psp3_gym.params import RobotParams
 from psp3_gym.references import HarmonicReference, JointTrajectory, ellipse, figure_eight, make_reference, random_smooth
 from psp3_gym.robot import PSP3Robot
 from psp3_gym.simulation import OBS_SIZE
-from psp3_gym.tasks import TRAINING, PathDistribution, test_set
+from psp3_gym.tasks import TRAINING, PathDistribution, held_out_set
 from psp3_gym.vector_env import PSP3VectorEnv
 
 __version__ = "0.2.0"
@@ -33,7 +33,7 @@ __all__ = [
     "__version__",
     "ellipse",
     "figure_eight",
+    "held_out_set",
     "make_reference",
     "random_smooth",
-    "test_set",
 ]

@@ -6,7 +6,7 @@ per axis with random phases, an amplitude per axis, a duration. A draw that leav
 workspace (with a clearance), exceeds the speed or acceleration bound, or needs more
 than the force limit on the nominal model is redrawn, so :meth:`PathDistribution.draw`
 returns valid paths only. :data:`TRAINING` is the distribution learners train on;
-:func:`test_set` is the fixed held-out set they are tested on.
+:func:`held_out_set` is the fixed held-out set they are tested on.
 """
 
 from __future__ import annotations
@@ -28,6 +28,8 @@ CHECK_STEP = 0.02
 """Sampling period of the validity check of a drawn path, s (the clearance covers the motion between samples)."""
 PRECHECK_STEP = 0.1
 """Sampling period of a first, cheaper workspace check that rejects most invalid draws, s."""
+PRECHECK_ITERATIONS = 10
+"""Newton iterations of the first check (reachable tips converge in at most 8 from a level star)."""
 MAX_ATTEMPTS = 1000
 """Draws tried before :meth:`PathDistribution.draw` gives up (RuntimeError)."""
 _RIM_ANGLES = 24
@@ -121,7 +123,8 @@ class PathDistribution:
         for name in ("max_speed", "max_acceleration", "force_limit"):
             set_(name, number(name, getattr(self, name), 0.0, low_open=True))
         stroke, margin = self.robot_params.stroke, self.robot_params.singularity_margin_deg
-        set_("centre_height", _range("centre_height", self.centre_height, stroke[0], stroke[1]))
+        level = (stroke[0] - self.robot_params.tool_length, stroke[1] - self.robot_params.tool_length)
+        set_("centre_height", _range("centre_height", self.centre_height, *level))  # tip heights of a level star
         set_("centre_radius", number("centre_radius", self.centre_radius, 0.0, 0.1))
         if stroke[1] - stroke[0] <= 2 * self.clearance or margin + self.angle_clearance_deg >= 60.0:
             raise ValueError(f"clearance {self.clearance} m and angle_clearance_deg {self.angle_clearance_deg} "
@@ -180,7 +183,8 @@ class PathDistribution:
         if speed > self.max_speed or acceleration > self.max_acceleration:
             return False
         try:
-            self._cleared.inverse_kinematics(reference.tip(np.arange(0.0, reference.duration, PRECHECK_STEP))[0])
+            self._cleared.inverse_kinematics(reference.tip(np.arange(0.0, reference.duration, PRECHECK_STEP))[0],
+                                             max_iter=PRECHECK_ITERATIONS)
             trajectory = reference.joint_trajectory(self._cleared, CHECK_STEP)
         except ValueError:  # a sample outside the cleared workspace
             return False
@@ -225,7 +229,7 @@ PAPER_FAMILY = "paper"
 
 
 @functools.cache
-def test_set() -> tuple[tuple[str, HarmonicReference], ...]:
+def held_out_set() -> tuple[tuple[str, HarmonicReference], ...]:
     """The held-out test set, ``(family, path)`` pairs: the ellipse and the figure-eight
     (family ``"paper"``), then the :data:`TEST_FAMILIES` drawn from their own distributions
     with the test stream, family ``f``'s ``i``-th path named ``"test-f-i"``. Fixed: the same
@@ -239,9 +243,9 @@ def test_set() -> tuple[tuple[str, HarmonicReference], ...]:
     return tuple(paths)
 
 
-def test_path(name: str) -> HarmonicReference:
-    """The test-set path named ``name`` (:func:`test_set`); ValueError for another name."""
-    paths = {path.name: path for _, path in test_set()}
+def held_out_path(name: str) -> HarmonicReference:
+    """The test-set path named ``name`` (:func:`held_out_set`); ValueError for another name."""
+    paths = {path.name: path for _, path in held_out_set()}
     if name not in paths:
         raise ValueError(f"name must be a test-set path, one of {sorted(paths)}, got {name!r}")
     return paths[name]

@@ -406,7 +406,8 @@ def test_all_writes_every_file(tmp_path):
     assert main(["all", "--duration", "0.2", "--seeds", "1", "--jobs", "2", "--out", str(out)]) == 0
     results = json.loads((out / "results.json").read_text())
     assert results["schema"] == experiments.SCHEMA and results["command"] == "all"
-    assert set(results["experiments"]) == {"table2", "sweep", "timing", "paths", "surfaces", "mismatch", "claims"}
+    assert set(results["experiments"]) == {"table2", "sweep", "timing", "paths", "surfaces", "mismatch", "claims",
+                                           "generalisation"}
     assert {"numpy", "scipy", "psp3", "python"} <= set(results["versions"])
     keys = [r["key"] for r in results["runs"]]
     assert len(keys) == len(set(keys)) and all(r["status"] == "ok" for r in results["runs"])
@@ -438,7 +439,7 @@ def test_all_writes_every_file(tmp_path):
     figures = [f for e in results["experiments"].values() for f in e.get("figures", [])]
     assert sorted(figures) == sorted(["sweep.png", "surfaces-max.png", "surfaces-mean.png", "paths-a0-max.png",
                                       "paths-a0-mean.png", "paths-a0.25-max.png", "paths-a0.25-mean.png",
-                                      "mismatch.png"])
+                                      "mismatch.png", "generalisation.png"])
     for name in figures:
         data = (out / name).read_bytes()
         assert data.startswith(PNG_SIGNATURE) and len(data) > 10_000 and f"]({name})" in report
