@@ -123,7 +123,7 @@ BAD_PARAMETERS = [
     ({"harmonics": (0, 2)}, "harmonics[0] must be an integer in [1, 3]"),
     ({"harmonics": (1, 4)}, "harmonics[1] must be an integer in [1, 3]"),
     ({"harmonics": (2.0, 3)}, "harmonics[0] must be an integer in [1, 3]"),
-    ({"centre_height": (0.6, 0.7)}, "centre_height[0] must be a finite number in [0.1, 0.5]"),
+    ({"centre_height": (0.6, 0.7)}, "centre_height[0] must be a finite number in [0.03, 0.43]"),
     ({"centre_radius": -0.01}, "centre_radius must be a finite number in [0, 0.1]"),
     ({"centre_radius": 0.05}, "centre_radius 0.05 m and centre_height (0.13, 0.33) m must describe a cylinder inside"),
     ({"centre_height": (0.05, 0.3)}, "must describe a cylinder inside the workspace"),
