@@ -234,6 +234,13 @@ def _generalisation(exp: dict) -> list[str]:
             rows = [[lab] + [fmt(cells[lab, noise, f]["measures"][measure], 3) if (lab, noise, f) in cells else "–"
                              for f in families] for lab in labels]
             lines += [f"α = {noise:g}, {name} per family:", "", *_table(["controller", *families], rows), ""]
+    left = {}
+    for e in exp["families"]:
+        if e["n_terminated"]:
+            left.setdefault((label(e), e["noise"]), []).append(f"{e['family']} {e['n_terminated']}/{e['n_runs']}")
+    if left:
+        lines += ["Runs that left the workspace (their measures cover the steps before):", ""]
+        lines += [f"- {lab}, α = {noise:g}: " + ", ".join(parts) for (lab, noise), parts in left.items()] + [""]
     return lines
 
 
