@@ -42,8 +42,9 @@ from psp3_gym.tasks import TRAINING
 from psp3_gym.validation import integer, number
 
 FILE_FORMAT = "psp3-fuzzy-ctc-1"
-FIT_PATHS = 8
-"""Paths ``fit(reference="random")`` draws from the training distribution by default."""
+FIT_PATHS = 12
+"""Paths ``fit(reference="random")`` draws from the training distribution by default: with 12,
+every seed 0-19 reaches at least 13 of the 16 rules; with 8, two of them reach 11."""
 NOT_NOMINAL = ("noise_level", "plant_params", "payload", "model_error")
 """Env arguments a training run may not set: it runs noise-free on the nominal model."""
 

@@ -53,13 +53,6 @@ def plan(settings: Settings) -> list[Job]:
     return [Job(spec) for spec in specs]
 
 
-def fit_label(fit: dict) -> str:
-    """``ellipse``, ``random x8``: what a run's controller was fitted on ("" for none)."""
-    if not fit:
-        return ""
-    return str(fit["reference"]) + (f" x{fit['paths']}" if "paths" in fit else "")
-
-
 def by_family(records: list[dict]) -> list[dict]:
     """Per setting (but the reference) and family: for each seed, the mean of each of
     :data:`FAMILY_MEASURES` over the family's successful runs, and their :func:`interval`

@@ -28,7 +28,7 @@ def fit(name: str = "it2-fctc", **kwargs):
 
 # ---------------------------------------------------------------------------- fitting on drawn paths
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("seed", [0, 14, 15])  # 14 and 15 reach 11 with 8 paths
 def test_fitting_on_drawn_training_paths_reaches_at_least_12_of_16_rules(seed):
     _, ellipse_report = fit(seed=seed)
     _, report = fit(reference="random", seed=seed)
@@ -148,7 +148,7 @@ def test_generalisation_command_end_to_end(tmp_path):
     models = sorted(p.name for p in (out / "models").glob("*.npz"))
     assert len(models) == 2 * 2  # two fits x two seeds, shared by the 25 paths
     report = (out / "report.md").read_text()
-    assert "## Generalisation: held-out test paths" in report and "fitted on random (8 paths)" in report
+    assert "## Generalisation: held-out test paths" in report and "fitted on random (12 paths)" in report
     assert (out / "generalisation.png").read_bytes().startswith(PNG_SIGNATURE)
 
 
