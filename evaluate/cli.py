@@ -24,6 +24,7 @@ from evaluate.plan import DEFAULT_SEEDS
 from psp3_gym import __version__
 from psp3_gym.references import make_reference
 from psp3_gym.rendering import check_size
+from psp3_gym.tasks import held_out_set
 from psp3_gym.validation import number
 
 DESCRIPTIONS = {
@@ -35,9 +36,10 @@ DESCRIPTIONS = {
     "mismatch": "every controller on plants that differ from its model: structural error beta and payload sweeps",
     "sensitivity": "Eq. 18 over the antecedent width x IT2 blur and x consequent spread (the paper's open choices)",
     "claims": "the paper's seven claims, each with its numbers, 95% intervals and a verdict",
+    "generalisation": "every controller on the 25 held-out test paths: mean tip error and SAE per path family",
     "all": "every experiment but sensitivity on its defaults, and the report",
 }
-IN_ALL = ("table2", "sweep", "timing", "paths", "surfaces", "mismatch", "claims")
+IN_ALL = ("table2", "sweep", "timing", "paths", "surfaces", "mismatch", "claims", "generalisation")
 """The experiments of ``psp3-eval all`` (``sensitivity`` is its own command: a grid of 160 settings)."""
 FIXED_CONTROLLERS = ("surfaces", "sensitivity", "claims")
 """Experiments whose controllers are fixed (the two fuzzy ones; the claims' own): no ``--controllers``."""
@@ -45,6 +47,8 @@ FIXED_NOISE = ("claims",)
 """Experiments whose noise levels are fixed (each claim names its own): no ``--noise``."""
 PLANT_OPTIONS = ("table2", "sweep", "mismatch")
 """Experiments with ``--model-error`` and ``--payload``."""
+TEST_SET = ("generalisation",)
+"""Experiments on the held-out test set (``psp3_gym.tasks.held_out_set``): no ``--reference``."""
 CONTROL_PERIOD = 1e-3
 """The env's control period, s: a shortened reference must last a multiple of it."""
 
@@ -182,8 +186,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--seeds", type=seed_count, default=DEFAULT_SEEDS, metavar="N",
                        help="number of seeds n: seeds 0..n-1 (seed s: env seed s and training seed s; "
                             f"default {len(DEFAULT_SEEDS)})")
-        p.add_argument("--reference", type=reference_name, default="ellipse", metavar="NAME",
-                       help="ellipse (default), figure-eight, random or random-SEED")
+        if command not in TEST_SET:
+            p.add_argument("--reference", type=reference_name, default="ellipse", metavar="NAME",
+                           help="ellipse (default), figure-eight, random or random-SEED")
         p.add_argument("--duration", type=duration, default=None, metavar="SECONDS",
                        help="shorten the reference to this many seconds, at most its own length (quick runs)")
         p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default results/COMMAND)")
@@ -269,6 +274,20 @@ def _video(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_duration(parser: argparse.ArgumentParser, args: argparse.Namespace, names: Sequence[str]) -> None:
+    """Exit 2 unless ``--duration`` is at most the length of every path the experiments ``names`` follow
+    (it shortens them)."""
+    lengths = {}
+    if hasattr(args, "reference"):
+        lengths[f"reference {args.reference}"] = make_reference(args.reference).duration
+    if any(name in TEST_SET for name in names):
+        lengths["the shortest test path"] = min(path.duration for _, path in held_out_set())
+    what, length = min(lengths.items(), key=lambda item: item[1])
+    if args.duration > length:
+        parser.error(f"--duration must not exceed the length of {what} ({length:g} s): it shortens the "
+                     f"reference, got {args.duration:g}")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
     parser = build_parser()
@@ -276,19 +295,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "video":
         return _video(parser, args)
     out = args.out if args.out is not None else Path("results") / args.command
-    own_length = make_reference(args.reference).duration
-    if args.duration is not None and args.duration > own_length:
-        parser.error(f"--duration must not exceed the length of reference {args.reference} ({own_length:g} s): "
-                     f"it shortens the reference, got {args.duration:g}")
+    names = IN_ALL if args.command == "all" else (args.command,)
+    if args.duration is not None:
+        _check_duration(parser, args, names)
     try:
         check_out(out)
     except ValueError as exc:
         parser.error(str(exc))
-    common = {"methods": args.methods, "seeds": args.seeds, "reference": args.reference, "duration": args.duration}
-    for name in ("controllers", "noise", "model_error", "payload"):
+    common = {"methods": args.methods, "seeds": args.seeds, "duration": args.duration}
+    for name in ("controllers", "noise", "model_error", "payload", "reference"):
         if hasattr(args, name):
             common[name] = getattr(args, name)
-    names = IN_ALL if args.command == "all" else (args.command,)
     experiments = {name: default_settings(name, **common) for name in names}
     try:
         _results, tally = run(args.command, experiments, out, args.jobs)

@@ -34,6 +34,7 @@ from psp3_gym.env import PSP3Env
 from psp3_gym.noise import perturb_model
 from psp3_gym.params import UNCERTAIN_FIELDS, RobotParams
 from psp3_gym.references import HarmonicReference, make_reference
+from psp3_gym.tasks import TEST_PREFIX, held_out_path
 from psp3_gym.vector_env import PSP3VectorEnv
 
 
@@ -121,12 +122,13 @@ class RunSpec:
         return f"{self.setting_tag}-s{self.seed}" + ("-timing" if self.timing else "")
 
     def make_reference(self) -> HarmonicReference:
-        """The reference, shortened to ``duration`` if given.
+        """The reference (a held-out path by name, :func:`psp3_gym.tasks.held_out_set`), shortened to
+        ``duration`` if given.
 
         Raises:
             ValueError: if ``duration`` exceeds the reference's own length.
         """
-        reference = make_reference(self.reference)
+        reference = held_out_path(self.reference) if self.reference.startswith(TEST_PREFIX) else make_reference(self.reference)
         if self.duration is None:
             return reference
         if not 0 < self.duration <= reference.duration:
@@ -214,11 +216,21 @@ def episode_plant(spec: RunSpec) -> dict:
 
 def fit_settings(spec: RunSpec) -> dict:
     """What a fitted controller of ``spec`` is trained with: the plant plays no part (training
-    uses the nominal model) unless the controller ``learns_plant``."""
+    uses the nominal model) unless the controller ``learns_plant``; nor does the evaluated
+    reference when ``fit`` names its own."""
     plant = {"model_error": spec.model_error, "payload": spec.payload, "plant": spec.plant} \
         if learns_plant(spec.controller) else {}
+    spec = _fit_spec(spec)
     return {"controller": controller_identity(spec), "reference": spec.reference, "duration": spec.duration,
             "training_noise": spec.noise, "seed": spec.seed, "fit": dict(spec.fit), "psp3": __version__, **plant}
+
+
+def _fit_spec(spec: RunSpec) -> RunSpec:
+    """``spec`` without what its fit does not depend on: the plant (unless the controller
+    ``learns_plant``), and the reference when ``fit`` names one."""
+    own = {"reference": "fit", "duration": None} if "reference" in dict(spec.fit) else {}
+    nominal = {} if learns_plant(spec.controller) else {"model_error": 0.0, "payload": 0.0, "plant": None}
+    return dataclasses.replace(spec, **nominal, **own)
 
 
 def fingerprint(spec: RunSpec) -> str:
@@ -228,9 +240,8 @@ def fingerprint(spec: RunSpec) -> str:
 
 def model_path(out: Path, spec: RunSpec) -> Path:
     """File of the fitted controller of ``spec`` (shared by the runs that differ only in the plant,
-    unless it ``learns_plant``, or in timing)."""
-    tag = (spec if learns_plant(spec.controller) else dataclasses.replace(spec, model_error=0.0, payload=0.0,
-                                                                          plant=None)).setting_tag
+    unless it ``learns_plant``, in timing, or in the evaluated reference when ``fit`` names its own)."""
+    tag = _fit_spec(spec).setting_tag
     return Path(out) / "models" / f"{tag}-s{spec.seed}.npz"
 
 
@@ -268,8 +279,8 @@ def fitted_controller(spec: RunSpec, out: Path) -> tuple[controllers.Controller,
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         plant = {"env_kwargs": episode_plant(spec)} if ctrl.learns_plant else {}
-        report = ctrl.fit(reference=spec.make_reference(), training_noise=spec.noise, seed=spec.seed, **dict(spec.fit),
-                          **plant)
+        fit = {"reference": spec.make_reference(), **dict(spec.fit)}  # the fit may name its own reference
+        report = ctrl.fit(training_noise=spec.noise, seed=spec.seed, **fit, **plant)
     fit_warnings = sorted({f"{w.category.__name__}: {w.message}" for w in caught})
     ctrl.save(path)
     rules = report.summary() if hasattr(report, "summary") else None

@@ -11,6 +11,7 @@ from psp3_gym.realism import PRESETS, Realism, TipForce
 from psp3_gym.references import HarmonicReference, JointTrajectory, ellipse, figure_eight, make_reference, random_smooth
 from psp3_gym.robot import PSP3Robot
 from psp3_gym.simulation import OBS_SIZE
+from psp3_gym.tasks import TRAINING, PathDistribution, held_out_set
 from psp3_gym.vector_env import PSP3VectorEnv
 
 __version__ = "0.2.0"
@@ -23,17 +24,20 @@ if "PSP3-v0" not in registry:
 __all__ = [
     "OBS_SIZE",
     "PRESETS",
+    "TRAINING",
     "HarmonicReference",
     "JointTrajectory",
     "PSP3Env",
     "PSP3Robot",
     "PSP3VectorEnv",
+    "PathDistribution",
     "Realism",
     "RobotParams",
     "TipForce",
     "__version__",
     "ellipse",
     "figure_eight",
+    "held_out_set",
     "make_reference",
     "random_smooth",
 ]
