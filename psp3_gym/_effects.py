@@ -11,6 +11,7 @@ Layouts (per copy ``k``):
   ``commands`` (N, action_delay + 1, 3) and ``measured`` (N, observation_delay + 1, 6) ring
   buffers indexed by the step modulo their length; ``sensor`` (N, 6) the last measured ``q`` (m)
   and the filtered velocity estimate (m/s); ``phase`` (N, 3) the periodic force's phases (rad);
+  ``external`` (N, 3) the joint forces of this period's tip force (N);
 - ``streams`` (N, 4, 2): per copy the ``(next_double, state)`` addresses of its generators:
   0 the env's ``np_random`` (reset draws, Eq. 17), 1 sensors, 2 actuators, 3 disturbance
   (:data:`STREAM_SENSOR`, ...). A stream that no effect uses is never drawn from.
@@ -42,6 +43,7 @@ class Effects(NamedTuple):
 
     friction: bool
     sensing: bool
+    actuators: bool
     sensor_noise: float
     velocity_noise: float
     quantisation: float
@@ -65,19 +67,22 @@ class EffectState(NamedTuple):
     measured: np.ndarray
     sensor: np.ndarray
     phase: np.ndarray
+    external: np.ndarray
 
 
 def effect_state(num_envs: int, observation_delay: int, action_delay: int) -> EffectState:
     """Zeroed carried state of ``num_envs`` copies for those delays (steps)."""
     return EffectState(np.zeros((num_envs, 3)), np.zeros((num_envs, action_delay + 1, 3)),
-                       np.zeros((num_envs, observation_delay + 1, 6)), np.zeros((num_envs, 6)), np.zeros((num_envs, 3)))
+                       np.zeros((num_envs, observation_delay + 1, 6)), np.zeros((num_envs, 6)), np.zeros((num_envs, 3)),
+                       np.zeros((num_envs, 3)))
 
 
 @njit(**JIT)
 def effects_of(e):
     """A packed ``effects`` array as :class:`Effects`."""
     sensing = e[1] > 0.0 or e[2] > 0.0 or e[3] > 0.0 or e[4] >= 0.0 or e[5] > 0.0
-    return Effects(e[0] != 0.0, sensing, e[1], e[2], e[3], e[4], int(e[5]), e[6], int(e[7]), e[8], int(e[9]),
+    actuators = e[6] > 0.0 or e[7] > 0.0 or e[8] > 0.0
+    return Effects(e[0] != 0.0, sensing, actuators, e[1], e[2], e[3], e[4], int(e[5]), e[6], int(e[7]), e[8], int(e[9]),
                    (e[10], e[11], e[12]), e[13], e[14], e[15])
 
 

@@ -553,15 +553,18 @@ def friction_of(rows_, k, on):
 @njit(**JIT)
 def friction_force(dq, fr):
     """Friction force opposing ``dq`` (N): ``F_v dq + (F_c + F_s exp(-(dq/v_st)^2)) tanh(dq / v_s)``."""
-    out = [0.0, 0.0, 0.0]
-    for i in range(3):
-        v = dq[i]
-        coulomb = fr.coulomb[i]
-        if fr.stribeck[i] != 0.0:
-            r = v / fr.stribeck_velocity
-            coulomb += fr.stribeck[i] * np.exp(-r * r)
-        out[i] = fr.viscous[i] * v + coulomb * np.tanh(v / fr.smoothing)
-    return (out[0], out[1], out[2])
+    return (_joint_friction(dq[0], fr.viscous[0], fr.coulomb[0], fr.stribeck[0], fr),
+            _joint_friction(dq[1], fr.viscous[1], fr.coulomb[1], fr.stribeck[1], fr),
+            _joint_friction(dq[2], fr.viscous[2], fr.coulomb[2], fr.stribeck[2], fr))
+
+
+@njit(**JIT)
+def _joint_friction(v, viscous, coulomb, stribeck, fr):
+    """One joint's friction force (N) at velocity ``v`` (m/s)."""
+    if stribeck != 0.0:
+        r = v / fr.stribeck_velocity
+        coulomb += stribeck * np.exp(-r * r)
+    return viscous * v + coulomb * np.tanh(v / fr.smoothing)
 
 
 @njit(**JIT)

@@ -141,24 +141,16 @@ def _restart(k, c, geo, body):
 
 
 @njit(**JIT)
-def _move(k, action, c, geo, body, fr, lim, st, eff, eff_state, streams, tau_out):
-    """Integrate copy ``k`` over one control period; returns whether the new state is in the
-    workspace and the force term ``sum((command / force_limit)^2)`` of the clipped command."""
-    command = [0.0, 0.0, 0.0]
-    force = 0.0
-    for i in range(3):
-        a = action[i] if np.isfinite(action[i]) else 0.0
-        command[i] = min(max(a, -st.force_limit), st.force_limit)
-        force += (command[i] / st.force_limit) ** 2
-    tau = (command[0], command[1], command[2])
-    step = c.step_index[k]
-    if eff.action_delay > 0 or eff.lag > 0.0 or eff.force_noise > 0.0:
-        tau = actuate(k, tau, step, eff, eff_state, streams)
-    for i in range(3):
-        tau_out[i] = tau[i]
+def _clip(a, limit):
+    """A commanded force: non-finite becomes 0, then clipped to +-limit (N)."""
+    return min(max(a if np.isfinite(a) else 0.0, -limit), limit)
+
+
+@njit(**JIT)
+def _move(k, tau, c, geo, body, fr, lim, st):
+    """Integrate copy ``k`` over one control period under the joint forces ``tau`` (N); returns whether
+    the new state is in the workspace."""
     q, dq = vec(c.state[k, 0:3]), vec(c.state[k, 3:6])
-    if eff.tip_kind != 0:
-        tau = add(tau, tip_force_map(q, tip_force(k, step * st.dt, eff, eff_state, streams), geo))
     M0, C0, G0 = _model_rows(c.plant_model[k])
     q, dq, M, C, G, P, R, ok = step_state(q, dq, tau, M0, C0, G0, st.dt, st.substeps, geo, body, lim, fr)
     if finite(q) and finite(dq) and finite(M[0]) and finite(M[1]) and finite(M[2]) and finite(C[0]) \
@@ -168,7 +160,29 @@ def _move(k, action, c, geo, body, fr, lim, st, eff, eff_state, streams, tau_out
         for i in range(3):
             c.state[k, i], c.state[k, 3 + i], c.tip[k, i] = q[i], dq[i], t[i]
     c.step_index[k] += 1
-    return ok, force
+    return ok
+
+
+@njit(**JIT)
+def _actuators_and_disturbance(actions, active, restart, c, geo, st, eff, eff_state, streams, out):
+    """A pass of its own over the moving copies (the plain loop stays lean): the force each
+    copy's actuators apply for its clipped command (into ``out.tau``) and the joint forces of
+    the tip force at its state (into ``eff_state.external``)."""
+    limit = st.force_limit
+    for k in range(c.state.shape[0]):
+        if restart[k] or not active[k]:
+            continue
+        step = c.step_index[k]
+        a = actions[k]
+        tau = (_clip(a[0], limit), _clip(a[1], limit), _clip(a[2], limit))
+        if eff.actuators:
+            tau = actuate(k, tau, step, eff, eff_state, streams)
+        for i in range(3):
+            out.tau[k, i] = tau[i]
+        if eff.tip_kind != 0:
+            f = tip_force_map(vec(c.state[k, 0:3]), tip_force(k, step * st.dt, eff, eff_state, streams), geo)
+            for i in range(3):
+                eff_state.external[k, i] = f[i]
 
 
 @njit(**JIT)
@@ -192,7 +206,10 @@ def advance(actions, active, restart, plant, nominal, task, effects, carried, ef
     s_ = tk.settings
     st = Settings(s_[0], s_[1], s_[2], s_[3], int(s_[4]))
     eff = effects_of(effects)
-    differs = nom.differs[0] or eff.sensing
+    differs = nom.differs[0]
+    pushed = eff.actuators or eff.tip_kind != 0
+    if pushed:
+        _actuators_and_disturbance(actions, active, restart, c, geo, st, eff, eff_state, streams, out)
     for k in range(c.state.shape[0]):
         body = body_of(pl.bodies, k)
         if restart[k]:
@@ -203,8 +220,20 @@ def advance(actions, active, restart, plant, nominal, task, effects, carried, ef
                 out.rewards[k, i] = 0.0
             out.ended[k, 0] = out.ended[k, 1] = False
         elif active[k]:
-            ok, force = _move(k, actions[k], c, geo, body, friction_of(pl.friction, k, eff.friction), lim, st, eff,
-                              eff_state, streams, out.tau[k])
+            a, limit = actions[k], st.force_limit
+            command = (_clip(a[0], limit), _clip(a[1], limit), _clip(a[2], limit))
+            force = 0.0
+            for i in range(3):
+                force += (command[i] / limit) ** 2
+            if not pushed:
+                tau = command
+                for i in range(3):
+                    out.tau[k, i] = tau[i]
+            elif eff.tip_kind == 0:
+                tau = vec(out.tau[k])
+            else:
+                tau = add(vec(out.tau[k]), vec(eff_state.external[k]))
+            ok = _move(k, tau, c, geo, body, friction_of(pl.friction, k, eff.friction), lim, st)
             out.ended[k, 0] = not ok
             out.ended[k, 1] = ok and c.step_index[k] >= tk.path_steps[k]
         else:
@@ -217,21 +246,34 @@ def advance(actions, active, restart, plant, nominal, task, effects, carried, ef
             out.rewards[k, 1] = -out.tip_error[k] / 1e-3
             out.rewards[k, 2] = -st.force_penalty * force
             out.rewards[k, 0] = out.rewards[k, 1] + out.rewards[k, 2]
-        obs = out.obs[k]
-        if eff.sensing:
-            measure(k, vec(c.state[k, 0:3]), vec(c.state[k, 3:6]), s, restart[k], st.dt, eff, eff_state, streams, obs)
-        else:
-            for i in range(6):
-                obs[i] = c.state[k, i]
-        for i in range(9):
-            obs[6 + i] = ref[3 + i]
-        if differs:
-            M, C, G, _, _, _, _ = model(vec(obs[0:3]), vec(obs[3:6]), nominal_geo, nominal)
-            _store_model(out.model[k], M, C, G)
-        else:
-            out.model[k, :] = c.plant_model[k, :]
-        if st.alpha != 0.0:
-            function, rng_state = streams[k, 0, 0], streams[k, 0, 1]
-            for j in range(21):
-                u = next_double(function, rng_state)
-                out.model[k, j] = out.model[k, j] * (1.0 + st.alpha * (2.0 * u - 1.0))
+        if not eff.sensing:
+            _observe(k, c.state[k], ref, differs, nominal_geo, nominal, st.alpha, c, streams, out)
+    if eff.sensing:  # a pass of its own: the plain loop above stays as lean as without effects
+        for k in range(c.state.shape[0]):
+            if restart[k] or active[k]:
+                s = c.step_index[k]
+                measure(k, vec(c.state[k, 0:3]), vec(c.state[k, 3:6]), s, restart[k], st.dt, eff, eff_state, streams,
+                        out.obs[k])
+                _observe(k, out.obs[k], tk.paths[tk.path_index[k], s], True, nominal_geo, nominal, st.alpha, c,
+                         streams, out)
+
+
+@njit(**JIT)
+def _observe(k, measured, ref, differs, nominal_geo, nominal, alpha, c, streams, out):
+    """Copy ``k`` observes the state ``measured`` (q, dq) and the reference row ``ref``; its controllers'
+    model is the nominal one at ``measured`` (the plant's own when no plant ``differs``) with Eq. 17 noise."""
+    obs = out.obs[k]
+    for i in range(6):
+        obs[i] = measured[i]
+    for i in range(9):
+        obs[6 + i] = ref[3 + i]
+    if differs:
+        M, C, G, _, _, _, _ = model(vec(obs[0:3]), vec(obs[3:6]), nominal_geo, nominal)
+        _store_model(out.model[k], M, C, G)
+    else:
+        out.model[k, :] = c.plant_model[k, :]
+    if alpha != 0.0:
+        function, rng_state = streams[k, 0, 0], streams[k, 0, 1]
+        for j in range(21):
+            u = next_double(function, rng_state)
+            out.model[k, j] = out.model[k, j] * (1.0 + alpha * (2.0 * u - 1.0))
