@@ -119,10 +119,10 @@ class PSP3Env(gym.Env):
     def _info(self) -> dict:
         sim = self.sim
         m = sim.model[0].copy()
-        step = sim.step_index[0]
+        step = int(sim.step_index[0])
         return {"model": {"M": m[0:9].reshape(3, 3), "C": m[9:18].reshape(3, 3), "G": m[18:21]},
-                "tip": sim.tip[0].copy(), "tip_ref": sim.tip_ref(0), "tip_error": float(sim.tip_error[0]),
-                "time": float(step * sim.config.dt), "plant": dict(self._plant), "true_state": sim.state[0].copy()}
+                "tip": sim.tip[0].copy(), "tip_ref": sim.path_tip(0, step), "tip_error": float(sim.tip_error[0]),
+                "time": step * sim.config.dt, "plant": dict(self._plant), "true_state": sim.state[0].copy()}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)

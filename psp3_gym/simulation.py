@@ -241,6 +241,10 @@ class BatchSimulation:
         """The reference tip (m) of the copies ``index`` at their current step, (..., 3)."""
         return self.task.paths[self.task.path_index[index], self.step_index[index], 0:3].copy()
 
+    def path_tip(self, k: int, step: int) -> np.ndarray:
+        """Copy ``k``'s reference tip (m) at control step ``step``, (3,)."""
+        return self.trajectories[k].tip[step].copy()
+
     def info(self, index: np.ndarray | slice = slice(None)) -> dict:
         """The info of the copies ``index`` (all by default), each entry with a leading copy axis:
         the noisy ``model``, ``tip``, ``tip_ref``, ``tip_error``, ``time``, ``plant`` and ``true_state``."""
