@@ -179,5 +179,5 @@ def plot_generalisation(path: Path, families: Sequence[dict], order: Sequence[st
                    label=label)
         ax.set(yscale="log", xticks=range(len(order)), xticklabels=list(order), ylabel="mean tip error (mm)",
                title=f"alpha = {noise:g}: held-out test paths by family")
-        ax.legend(fontsize=7, ncol=3)
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
     return _save(fig, path)
