@@ -11,7 +11,8 @@ evaluation episode is training data. Parts:
 * ``noise``: Eq. 17 noise of level 0.25 on the logged forces, 20 noise seeds, one set of
   64 s logs of the nominal plant: IT2 vs T1 SAE per seed, Eq. 18 with a 95 % interval.
 * ``seconds``: SAE against logged seconds 1, 4, 16, 64 (IT2 and T1, nominal plant and 2 kg
-  payload), written to ``docs/figures/identification-seconds.png``.
+  payload; the first seconds of the 64 s logs; bootstrap blocks of min(1, seconds / 4) s so
+  that 1 s still has 4 blocks), written to ``docs/figures/identification-seconds.png``.
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_identification.py [--seeds 3] [--out results/identification.json]
 """
@@ -51,11 +52,12 @@ def sae(controller, seed: int, **env_kwargs) -> float:
     return float(total)
 
 
-def identified(type2: bool, logs, noise: float = 0.0, seed: int = 0) -> tuple[FuzzyCTC, dict]:
+def identified(type2: bool, logs, noise: float = 0.0, seed: int = 0, block: float = 1.0) -> tuple[FuzzyCTC, dict]:
+    """The fuzzy CTC identified as ``it2-fctc-id`` / ``t1-fctc-id`` would be (ridge 30, 100 replicates)."""
     ctrl = FuzzyCTC(type2=type2)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        report = ctrl.identify(list(logs), noise, seed, ridge=30.0)
+        report = ctrl.identify(list(logs), noise, seed, ridge=30.0, block=block)
     return ctrl, {"summary": report.summary(), "pd": report.positive_definite,
                   "warnings": sorted({str(w.message)[:80] for w in caught})}
 
@@ -121,7 +123,7 @@ def seconds_curve(seeds: int, figure: Path) -> list[dict]:
                 row = {"plant": label, "seed": s, "seconds": seconds}
                 for type2 in (False, True):
                     try:
-                        ctrl, note = identified(type2, part)
+                        ctrl, note = identified(type2, part, block=min(1.0, seconds / 4))
                         row["it2" if type2 else "t1"] = sae(ctrl, s, **spec.env_kwargs())
                         row[("it2" if type2 else "t1") + "_pd"] = note["pd"]
                     except ValueError as exc:  # e.g. too few blocks for the bootstrap
