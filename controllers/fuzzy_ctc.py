@@ -315,10 +315,10 @@ class FuzzyCTC(_FuzzyStep):
             ridge=ridge, prior=prior, noise=noise, seed=seed, bootstrap=bootstrap if self.type2 else 0, block=block,
             spread_factor=self.spread_factor, differentiator=differentiator)
         differentiator = differentiator or Differentiator()
-        self.training = {"identified": True, "training_noise": float(noise), "seed": int(seed), "ridge": ridge,
-                         "prior": prior, "bootstrap": report.bootstrap, "block": block,
-                         "differentiator": dataclasses.asdict(differentiator), "report": report.to_dict(),
-                         **(settings or {})}
+        self.training = json.loads(json.dumps({  # JSON types: what save and load give back
+            "identified": True, "training_noise": float(noise), "seed": int(seed), "ridge": ridge, "prior": prior,
+            "bootstrap": report.bootstrap, "block": block, "differentiator": dataclasses.asdict(differentiator),
+            "report": report.to_dict(), **(settings or {})}))
         self.system = system
         return report
 

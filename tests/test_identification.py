@@ -343,3 +343,14 @@ def test_recording_never_reads_the_plant(monkeypatch):
     monkeypatch.setattr(PSP3Env, "step", lambda self, a: (lambda *r: (*r[:4], hidden(r[4])))(*step(self, a)))
     log = record_log(PDController(), seed=0, reference=dataclasses.replace(ellipse(), duration=0.05))
     assert log.q.shape == (50, 3)
+
+
+def test_harness_fit_logs_the_run_plant_and_is_reused(tmp_path):
+    from evaluate.runner import fitted_controller
+
+    spec = RunSpec.make("t1-fctc-id", None, 0.1, 1, payload=2.0, params={"log_seconds": 2.0, "bootstrap": 2})
+    ctrl, note = fitted_controller(spec, tmp_path)
+    assert note["trained"] and note["rules"].startswith("TS identification from 1 logs (2 s)")
+    assert ctrl.training["payload"] == 2.0 and ctrl.training["training_noise"] == 0.1 and ctrl.training["seed"] == 1
+    again, note = fitted_controller(spec, tmp_path)
+    assert not note["trained"] and again.training == ctrl.training
