@@ -33,6 +33,8 @@ from psp3_gym.params import RobotParams
 from psp3_gym.references import ellipse, random_smooth
 
 DT = 1e-3
+SHORT_LOGS = pytest.mark.filterwarnings("ignore::controllers.identification.NotPositiveDefiniteWarning")
+"""8 s of logs or less excite M weakly: some of these fits report M not positive definite."""
 
 
 @pytest.fixture(scope="module")
@@ -162,6 +164,7 @@ def test_bad_differentiator(window, order):
 
 # ---------------------------------------------------------------------- the fit
 
+@SHORT_LOGS
 def test_fit_is_the_ridge_least_squares_solution(nominal_logs):
     """The identified model's forces on its data are the ridge solution of an independently
     built dense problem: one row per sample and joint, tau_i = sum_j M_ij ddq_j + C_ij dq_j +
@@ -234,6 +237,7 @@ def test_nominal_plant_is_identified(nominal_logs, robot):
     assert np.max(np.abs(y[:, 0:9].reshape(-1, 3, 3) - M)) < 0.25 * np.max(np.abs(M))
 
 
+@SHORT_LOGS
 def test_payload_weight_is_found(payload_logs):
     """Sum of G = total weight: 259.93 N for the robot, plus 2 kg * g = 19.62 N at the tip, which
     the nominal model lacks; the identified weight recovers more than 80 % of it."""
@@ -246,6 +250,7 @@ def test_payload_weight_is_found(payload_logs):
     assert np.max(np.abs(g_sum - total)) < 0.2 * (total - nominal_total)
 
 
+@SHORT_LOGS
 def test_it2_spreads_come_from_a_seeded_bootstrap(nominal_logs):
     clean, rep = identify_system(nominal_logs, bootstrap=20)
     again, _ = identify_system(nominal_logs, bootstrap=20)
@@ -292,6 +297,7 @@ def test_identified_controller_saves_and_loads(nominal_logs, tmp_path):
     np.testing.assert_array_equal(back.predict(obs)[0], ctrl.predict(obs)[0])
 
 
+@SHORT_LOGS
 def test_identified_variant_fits_on_the_plant_and_round_trips(tmp_path):
     ctrl = controllers.make("it2-fctc-id", log_seconds=2.0, bootstrap=4)
     assert ctrl.learns_plant and ctrl.methods == () and ctrl.name == "it2-fctc-id"
