@@ -33,7 +33,7 @@ from controllers import _fuzzy_kernel
 from controllers.base import Controller, check_observation
 from controllers.classic import CTCController
 from controllers.fuzzy import IntervalFuzzySystem, pack_systems
-from controllers.identification import Differentiator, IdentificationReport, excitation_logs, identify_system
+from controllers.identification import RIDGE, Differentiator, IdentificationReport, excitation_logs, identify_system
 from controllers.rule_learning import SIGMA_PER_SUBDOMAIN, RuleReport, fit_fuzzy_system
 from psp3_gym._rng import Generators
 from psp3_gym.noise import perturb_model
@@ -297,7 +297,7 @@ class FuzzyCTC(_FuzzyStep):
         self.system = system
         return report
 
-    def identify(self, logs, noise: float = 0.0, seed: int = 0, *, ridge: float = 100.0, prior: str | None = "nominal",
+    def identify(self, logs, noise: float = 0.0, seed: int = 0, *, ridge: float = RIDGE, prior: str | None = "nominal",
                  bootstrap: int = 100, block: float = 1.0, differentiator: Differentiator | None = None,
                  settings: dict | None = None) -> IdentificationReport:
         """Learn the approximators from robot logs by Takagi-Sugeno identification
@@ -401,7 +401,7 @@ class IdentifiedFuzzyCTC(FuzzyCTC):
                  blur_fraction: float = 0.1, spread_factor: float = 1.0, uncertainty_threshold: float | None = None,
                  sigma_fraction: float = SIGMA_PER_SUBDOMAIN, runtime_noise: float = 0.0,
                  runtime_seed: int | None = None, log_seconds: float = 64.0, log_amplitude: float = 0.022,
-                 ridge: float = 30.0, bootstrap: int = 100, block: float = 1.0):
+                 ridge: float = RIDGE, bootstrap: int = 100, block: float = 1.0):
         super().__init__(type2, kp, kd, n_sets, blur_fraction, spread_factor, "max", uncertainty_threshold,
                          sigma_fraction, runtime_noise, runtime_seed)
         self.log_seconds = number("log_seconds", log_seconds, 0.0, 400.0, low_open=True)

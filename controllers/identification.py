@@ -22,16 +22,17 @@ firings ``phi_l(x)``, every model element is ``y_j(x) = sum_l phi_l(x) c_lj``, s
 
     tau_i = sum_j M_ij(x) ddq_j + sum_j C_ij(x) dq_j + G_i(x)
 
-is linear in the consequents. ``M`` is parametrised by its upper triangle (6 per rule:
-symmetric by construction), ``C`` by its 9 elements and ``G`` by 3: 18 unknowns per rule,
-288 for 16 rules. The fit minimises
+is linear in the consequents. ``M`` is parametrised by its upper triangle (symmetric by
+construction). ``M(q)`` and ``G(q)`` depend on the positions only, so the rules that share
+their two position sets share their M and G consequents (:func:`_ties`): 6 + 3 unknowns per
+position rule, 9 for C per rule, 180 for 16 rules. The fit minimises
 
     sum_k |tau_k - tau_hat_k|^2 + ridge * sum_p d_p (theta_p - theta0_p)^2
 
-with ``d_p`` the mean square of the regressor column of ``p``'s element over the data (so
-``ridge`` counts in samples: a prior worth ``ridge`` rows of data) and ``theta0`` the
-prior: the nominal consequents (``prior="nominal"``: the same fuzzy system fitted by least
-squares to the nominal formulas at the logged states) or zero (``prior=None``).
+with ``d_p`` the mean square of the regressor columns of ``p``'s element kind (so ``ridge``
+counts in samples: a prior worth ``ridge`` rows of data) and ``theta0`` the prior: the
+nominal formulas at each rule's antecedent centre (``prior="nominal"``,
+:func:`nominal_consequents`) or zero (``prior=None``).
 
 IT2 footprint (``bootstrap > 0``): a block bootstrap. The logs are cut into blocks of
 ``block`` seconds; each replicate redraws as many blocks with replacement and refits; the
@@ -89,6 +90,8 @@ N_JOINTS = 3
 PER_RULE = 18
 """Unknowns per rule: 6 of the symmetric M, 9 of C, 3 of G."""
 STREAM = 16
+RIDGE = 30.0
+"""Default weight of the prior, in samples (30 ms of 1 ms logs against the 64 s the harness logs)."""
 """First spawn-key entry of this module's random streams (module docstring)."""
 _UPPER = [(a, b) for a in range(3) for b in range(a, 3)]
 
@@ -320,10 +323,6 @@ class IdentificationReport:
                 "min_mass_eigenvalue": self.min_mass_eigenvalue, "not_pd_samples": self.not_pd_samples,
                 "ridge": self.ridge, "prior": self.prior, "bootstrap": self.bootstrap, "blocks": self.blocks}
 
-    @classmethod
-    def from_dict(cls, d: Mapping) -> IdentificationReport:
-        return cls(**{**d, "counts": np.asarray(d["counts"]), "residual_rms": np.asarray(d["residual_rms"])})
-
 
 def _element_map() -> np.ndarray:
     """(21, 18): the 21 model elements (M, C row-major, G) from the 18 unknowns of a rule."""
@@ -443,7 +442,7 @@ def _blocks(lengths: Sequence[int], per_block: int) -> list[tuple[int, int]]:
 
 
 def identify_system(logs: Sequence, *, n_sets: int = 2, sigma_fraction: float = SIGMA_PER_SUBDOMAIN,
-                    blur_fraction: float = 0.0, ridge: float = 100.0, prior: str | None = "nominal",
+                    blur_fraction: float = 0.0, ridge: float = RIDGE, prior: str | None = "nominal",
                     noise: float = 0.0, seed: int = 0, bootstrap: int = 0, block: float = 1.0,
                     spread_factor: float = 1.0, differentiator: Differentiator | None = None,
                     nominal: RobotParams | None = None) -> tuple[IntervalFuzzySystem, IdentificationReport]:
