@@ -37,7 +37,7 @@ from controllers.rl.train import train
 from evaluate.runner import RunSpec, execute
 
 RESULTS = Path(__file__).with_name("results_rl.json")
-THROUGHPUT_STEPS = {"ppo": 400_000, "sac": 8_000, "td3": 8_000}
+THROUGHPUT_STEPS = {"ppo": 400_000, "sac": 8_000, "td3": 8_000, "recurrent-ppo": 100_000, "tqc": 8_000, "crossq": 8_000}
 """Policy steps of a throughput run (about 20-40 s each on 2 cores)."""
 
 
