@@ -127,6 +127,11 @@ class BatchSimulation:
             return getattr(self.config, name)
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
+    def __setstate__(self, state: dict) -> None:
+        """Copies and unpickled engines pass their own arrays (and generator addresses) to the kernel."""
+        self.__dict__.update(state)
+        self._pack()
+
     def _pack(self) -> None:
         """The kernel's argument tuples (rebuilt whenever an array of them is replaced)."""
         self._args = (tuple(self.plant), tuple(self.nominal), tuple(self.task), self.effects, tuple(self.carried),

@@ -301,3 +301,18 @@ def test_unknown_preset_is_a_value_error_listing_the_presets():
         PSP3Env(realism="extreme")
     with pytest.raises(ValueError, match="realism must be"):
         PSP3VectorEnv(num_envs=2, realism=3)
+
+
+def test_copied_and_unpickled_envs_run_their_own_effect_streams():
+    import copy
+    import pickle
+
+    env = PSP3Env(reference=SHORT, realism="mild", noise_level=0.2)
+    env.reset(seed=6)
+    action = np.full(3, 90.0)
+    env.step(action)
+    twins = [copy.deepcopy(env), pickle.loads(pickle.dumps(env))]
+    ahead = [twins[0].step(action)[0] for _ in range(5)]  # the copy moves on alone
+    steps = [[e.step(action)[0] for _ in range(5)] for e in (env, twins[1])]
+    np.testing.assert_array_equal(np.array(steps[0]), np.array(ahead))
+    np.testing.assert_array_equal(np.array(steps[1]), np.array(ahead))
