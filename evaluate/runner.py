@@ -34,7 +34,8 @@ from psp3_gym.env import PSP3Env
 from psp3_gym.noise import perturb_model
 from psp3_gym.params import UNCERTAIN_FIELDS, RobotParams
 from psp3_gym.references import HarmonicReference, make_reference
-from psp3_gym.tasks import TEST_PREFIX, held_out_path
+from psp3_gym.simulation import reference_info
+from psp3_gym.tasks import TEST_PREFIX, TRAINING, held_out_path
 from psp3_gym.vector_env import PSP3VectorEnv
 
 
@@ -215,14 +216,19 @@ def episode_plant(spec: RunSpec) -> dict:
 
 
 def fit_settings(spec: RunSpec) -> dict:
-    """What a fitted controller of ``spec`` is trained with: the plant plays no part (training
-    uses the nominal model) unless the controller ``learns_plant``; nor does the evaluated
-    reference when ``fit`` names its own."""
+    """What a fitted controller of ``spec`` is trained with, the content of its training path (or
+    of the training distribution) included: the plant plays no part (training uses the nominal
+    model) unless the controller ``learns_plant``; nor does the evaluated reference when ``fit``
+    names its own."""
     plant = {"model_error": spec.model_error, "payload": spec.payload, "plant": spec.plant} \
         if learns_plant(spec.controller) else {}
+    own = dict(spec.fit).get("reference")
+    path = repr(TRAINING) if own == "random" else _path_fields(dataclasses.replace(
+        spec, reference=own or spec.reference, duration=None if own else spec.duration, seed=0, timing=False))
     spec = _fit_spec(spec)
     return {"controller": controller_identity(spec), "reference": spec.reference, "duration": spec.duration,
-            "training_noise": spec.noise, "seed": spec.seed, "fit": dict(spec.fit), "psp3": __version__, **plant}
+            "path": path, "training_noise": spec.noise, "seed": spec.seed, "fit": dict(spec.fit), "psp3": __version__,
+            **plant}
 
 
 def _fit_spec(spec: RunSpec) -> RunSpec:
@@ -233,9 +239,19 @@ def _fit_spec(spec: RunSpec) -> RunSpec:
     return dataclasses.replace(spec, **nominal, **own)
 
 
+@cache
+def _path_fields(spec: RunSpec) -> str:
+    """The fields of the path ``spec`` follows (its centre, amplitudes, ... as JSON): a named path's
+    content, so that a changed definition (a test path, a random seed's draw) is a new run."""
+    return json.dumps(reference_info(spec.make_reference()), sort_keys=True, default=lambda a: np.asarray(a).tolist())
+
+
 def fingerprint(spec: RunSpec) -> str:
-    """Digest of everything that determines the run of ``spec``."""
-    return _digest({"spec": spec.to_record(), "controller": controller_identity(spec), "psp3": __version__})
+    """Digest of everything that determines the run of ``spec``: its fields, the content of its path,
+    the controller as made and the psp3 version."""
+    path = _path_fields(dataclasses.replace(spec, seed=0, timing=False))
+    return _digest({"spec": spec.to_record(), "path": path, "controller": controller_identity(spec),
+                    "psp3": __version__})
 
 
 def model_path(out: Path, spec: RunSpec) -> Path:

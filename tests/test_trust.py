@@ -218,3 +218,24 @@ def test_register_refuses_malformed_entry_points_at_once(entry_point):
     with pytest.raises(ValueError, match=r"entry_point must be 'package\.module:Attribute'"):
         controllers.register("fine-name", entry_point)
     assert "fine-name" not in controllers.available()
+
+
+def test_a_named_path_is_fingerprinted_by_its_content(monkeypatch):
+    """A changed definition of a named path (a test path, the ellipse) is a new run, and a fit on
+    drawn paths is keyed on the training distribution's parameters."""
+    import dataclasses
+
+    from psp3_gym import references, tasks
+
+    spec = RunSpec.make("ctc", None, 0.0, 0, reference="ellipse")
+    fit = RunSpec.make("it2-fctc", "max", 0.0, 0, fit={"reference": "random", "paths": 12})
+    before, fit_before = runner.fingerprint(spec), runner.fit_settings(fit)
+    wider = references.ellipse(radii=(0.013, 0.012, 0.030))
+    monkeypatch.setitem(references.REFERENCES, "ellipse", lambda robot=None: wider)
+    monkeypatch.setattr(runner, "TRAINING", dataclasses.replace(tasks.TRAINING, max_speed=0.1))
+    runner._path_fields.cache_clear()  # path definitions are code: read once per process
+    try:
+        assert runner.fingerprint(spec) != before
+        assert runner.fit_settings(fit)["path"] != fit_before["path"]
+    finally:
+        runner._path_fields.cache_clear()
