@@ -188,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
                             f"default {len(DEFAULT_SEEDS)})")
         if command not in TEST_SET:
             p.add_argument("--reference", type=reference_name, default="ellipse", metavar="NAME",
-                           help="ellipse (default), figure-eight, random or random-SEED")
+                           help="one path: ellipse (default), figure-eight or random-SEED")
         p.add_argument("--duration", type=duration, default=None, metavar="SECONDS",
                        help="shorten the reference to this many seconds, at most its own length (quick runs)")
         p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default results/COMMAND)")
@@ -212,7 +212,7 @@ def _video_parser(sub) -> None:
     p.add_argument("--seed", type=_seed, default=0, metavar="S",
                    help="the run's seed, an integer >= 0 (default 0, the first seed)")
     p.add_argument("--reference", type=reference_name, default="ellipse", metavar="NAME",
-                   help="ellipse (default), figure-eight, random or random-SEED")
+                   help="one path: ellipse (default), figure-eight or random-SEED")
     p.add_argument("--duration", type=duration, default=None, metavar="SECONDS", help="shorten the reference")
     p.add_argument("--format", choices=video.FORMATS, default="mp4", help="mp4 (default) or gif")
     p.add_argument("--fps", type=float, default=video.DEFAULT_FPS, metavar="FPS",

@@ -8,7 +8,8 @@ from typing import Any
 
 from psp3_gym.params import RobotParams
 from psp3_gym.realism import Realism, make_realism
-from psp3_gym.references import HarmonicReference
+from psp3_gym.references import DISTRIBUTION_NAME, HarmonicReference
+from psp3_gym.tasks import TRAINING
 from psp3_gym.validation import integer, number
 
 
@@ -43,6 +44,8 @@ class EnvConfig:
             if params is not None and not isinstance(params, RobotParams):
                 raise ValueError(f"{name} must be a RobotParams (or None), got {type(params).__name__}")
         reference = self.reference
+        if isinstance(reference, str) and reference == DISTRIBUTION_NAME:
+            object.__setattr__(self, "reference", reference := TRAINING)
         if not (isinstance(reference, (str, HarmonicReference)) or callable(getattr(reference, "draw", None))):
             raise ValueError("reference must be a name, a HarmonicReference or a path distribution (an object with "
                              f"draw(rng) -> HarmonicReference), got {type(reference).__name__}")

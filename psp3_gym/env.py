@@ -73,9 +73,10 @@ class PSP3Env(gym.Env):
 
     ## Arguments
     - ``noise_level``: alpha of Eq. 17, in [0, 1] (default 0).
-    - ``reference``: ``"ellipse"`` (default, the paper's), ``"figure-eight"``,
-      ``"random"``/``"random-SEED"``, a :class:`HarmonicReference`, or a path distribution (any
-      object with ``draw(rng) -> HarmonicReference``): then every reset draws a new path.
+    - ``reference``: one path, ``"ellipse"`` (default, the paper's), ``"figure-eight"``,
+      ``"random-SEED"`` or a :class:`HarmonicReference`; or a path distribution, ``"random"``
+      (:data:`psp3_gym.tasks.TRAINING`) or any object with ``draw(rng) -> HarmonicReference``:
+      then every reset draws a new path (its fields in ``info["reference"]``).
     - ``dt``: control period in s, in (0, 0.1] (default 1e-3); must divide the reference duration.
     - ``force_limit``: actuator force bound in N, in (0, 1e6] (default 500).
     - ``substeps``: RK4 steps per control period, in [1, 1000] (default 1).

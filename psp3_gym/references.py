@@ -175,15 +175,25 @@ def random_smooth(robot: PSP3Robot | None = None, *, seed: int = 0, amplitude: f
         duration=float(duration))
 
 
-REFERENCES = {"ellipse": ellipse, "figure-eight": figure_eight, "random": random_smooth}
+REFERENCES = {"ellipse": ellipse, "figure-eight": figure_eight}
 """Reference factories by name; each takes the robot and keyword options."""
+DISTRIBUTION_NAME = "random"
+"""The name of the training path distribution (:data:`psp3_gym.tasks.TRAINING`): an env given it
+draws a new path at every reset; it is not one path."""
 
 
 def make_reference(reference: str | HarmonicReference, robot: PSP3Robot | None = None) -> HarmonicReference:
-    """A reference by name (``"ellipse"``, ``"figure-eight"``, ``"random"``/``"random-SEED"``) or as given."""
+    """One path by name (``"ellipse"``, ``"figure-eight"``, ``"random-SEED"``) or as given.
+
+    Raises:
+        ValueError: for another name, ``"random"`` (the path distribution) included.
+    """
     if isinstance(reference, HarmonicReference):
         return reference
     if isinstance(reference, str):
+        if reference == DISTRIBUTION_NAME:
+            raise ValueError(f"reference {DISTRIBUTION_NAME!r} is the path distribution psp3_gym.tasks.TRAINING (a new "
+                             "path at every reset of an env given it), not one path; name one path 'random-SEED'")
         if reference in REFERENCES:
             return REFERENCES[reference](robot)
         if reference.startswith("random-") and reference[7:].isascii() and reference[7:].isdigit():
