@@ -21,7 +21,7 @@ from controllers.fuzzy_ctc import FIT_PATHS
 from evaluate import plots
 from evaluate.execution import Job
 from evaluate.plan import Settings
-from evaluate.stats import GROUP_FIELDS, aggregate, interval
+from evaluate.stats import GROUP_FIELDS, aggregate, completed, interval
 from psp3_gym.tasks import held_out_set
 
 FITS = ({"reference": "ellipse"}, {"reference": "random", "paths": FIT_PATHS})
@@ -55,8 +55,9 @@ def plan(settings: Settings) -> list[Job]:
 
 def by_family(records: list[dict]) -> list[dict]:
     """Per setting (but the reference) and family: for each seed, the mean of each of
-    :data:`FAMILY_MEASURES` over the family's successful runs, and their :func:`interval`
-    over the seeds; with the paths, the runs that failed and those that terminated."""
+    :data:`FAMILY_MEASURES` over the family's runs that completed (a run that left the workspace
+    is not ranked), and their :func:`interval` over the seeds; with the paths, the runs that
+    failed, completed and terminated."""
     paths = families()
     setting_fields = [f for f in GROUP_FIELDS if f not in ("reference",)]
     groups: dict[tuple, dict] = {}
@@ -71,10 +72,11 @@ def by_family(records: list[dict]) -> list[dict]:
     for entry in groups.values():
         runs = entry.pop("runs")
         ok = [r for r in runs if r["status"] == "ok"]
-        seeds = sorted({r["seed"] for r in ok})
-        entry.update(n_runs=len(runs), n_failed=len(runs) - len(ok), n_terminated=sum(bool(r["terminated"]) for r in ok),
-                     seeds=seeds, measures={
-                         m: interval(np.mean([r[m] for r in ok if r["seed"] == s]) for s in seeds)
+        done = completed(ok)
+        seeds = sorted({r["seed"] for r in done})
+        entry.update(n_runs=len(runs), n_ok=len(ok), n_failed=len(runs) - len(ok), n_completed=len(done),
+                     n_terminated=len(ok) - len(done), seeds=seeds, measures={
+                         m: interval(np.mean([r[m] for r in done if r["seed"] == s]) for s in seeds)
                          for m in FAMILY_MEASURES})
         out.append(entry)
     return out

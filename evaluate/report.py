@@ -257,10 +257,10 @@ def _generalisation(exp: dict) -> list[str]:
              "Each controller on the fixed test set (" + ", ".join(f"{f}: {counts[f]}" for f in families)
              + " paths), none of them a training path. Per seed, the mean over a family's paths; mean ± 95% CI "
              "half-width over the seeds. Fuzzy CTCs fitted on the ellipse (the default) and on paths drawn from "
-             "the training distribution.", ""]
+             "the training distribution. " + COMPLETION_NOTE, ""]
     for measure, name in (("mean_tip_error_mm", "mean tip error (mm)"), ("sae", "SAE (m)")):
         for noise in sorted({e["noise"] for e in exp["families"]}):
-            rows = [[lab] + [fmt(cells[lab, noise, f]["measures"][measure], 3) if (lab, noise, f) in cells else "–"
+            rows = [[lab] + [cell(cells[lab, noise, f], measure, 3) if (lab, noise, f) in cells else "–"
                              for f in families] for lab in labels]
             lines += [f"α = {noise:g}, {name} per family:", "", *_table(["controller", *families], rows), ""]
     left = {}
@@ -268,7 +268,7 @@ def _generalisation(exp: dict) -> list[str]:
         if e["n_terminated"]:
             left.setdefault((label(e), e["noise"]), []).append(f"{e['family']} {e['n_terminated']}/{e['n_runs']}")
     if left:
-        lines += ["Runs that left the workspace (their measures cover the steps before):", ""]
+        lines += ["Runs that left the workspace (not in the measures above):", ""]
         lines += [f"- {lab}, α = {noise:g}: " + ", ".join(parts) for (lab, noise), parts in left.items()] + [""]
     return lines
 
