@@ -4,11 +4,9 @@
 adds one; see :mod:`controllers.registry`.
 """
 
-from controllers.adaptive import AdaptiveCTC
 from controllers.base import Controller, split_observation
 from controllers.classic import CTCController, PDController, PDGravityController, PIDGravityController
 from controllers.registry import ControllerSpec, available, make, register, spec
-from controllers.sliding_mode import SlidingModeController
 
-__all__ = ["AdaptiveCTC", "CTCController", "Controller", "ControllerSpec", "PDController", "PDGravityController",
-           "PIDGravityController", "SlidingModeController", "available", "make", "register", "spec", "split_observation"]
+__all__ = ["CTCController", "Controller", "ControllerSpec", "PDController", "PDGravityController", "PIDGravityController",
+           "available", "make", "register", "spec", "split_observation"]
