@@ -156,11 +156,11 @@ def _fmt(values: Sequence) -> str:
 def build_parser() -> argparse.ArgumentParser:
     """The ``psp3-eval`` argument parser, one subcommand per experiment and ``all``."""
     parser = argparse.ArgumentParser(prog="psp3-eval", description="The paper's experiments, seeded, with "
-                                     "95% intervals, figures and a report beside the paper's numbers.")
+                                     "95%% intervals, figures and a report beside the paper's numbers.")
     parser.add_argument("--version", action="version", version=f"psp3 {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command, description in DESCRIPTIONS.items():
-        p = sub.add_parser(command, help=description, description=description)
+        p = sub.add_parser(command, help=description.replace("%", "%%"), description=description)  # help is %-formatted
         experiment = EXPERIMENTS.get(command)
         if experiment is not None and command not in FIXED_CONTROLLERS:
             p.add_argument("--controllers", type=controller_list, default=experiment.controllers,

@@ -239,3 +239,15 @@ def test_a_named_path_is_fingerprinted_by_its_content(monkeypatch):
         assert runner.fit_settings(fit)["path"] != fit_before["path"]
     finally:
         runner._path_fields.cache_clear()
+
+
+def test_every_help_page_prints(capsys):
+    from evaluate.cli import build_parser
+
+    parser = build_parser()
+    commands = next(a for a in parser._actions if a.dest == "command").choices
+    for argv in (["--help"], *([name, "--help"] for name in commands)):
+        with pytest.raises(SystemExit) as exit_:
+            main(argv)
+        assert exit_.value.code == 0
+    assert "95% intervals" in capsys.readouterr().out
