@@ -141,7 +141,7 @@ EXPERIMENTS: dict[str, Experiment] = {
     "mismatch": Experiment((*PAPER_CONTROLLERS, *UNCERTAINTY), (0.0, 0.25), None, mismatch.plan, mismatch.summarize),
     "sensitivity": Experiment(FUZZY, (0.0, 0.25), None, sensitivity.plan, sensitivity.summarize),
     "claims": Experiment(PAPER_CONTROLLERS, (0.0, 0.25), None, claims.plan, claims.summarize),
-    "generalisation": Experiment(PAPER_CONTROLLERS, (0.0, 0.25), None, generalisation.plan, generalisation.summarize),
+    "generalisation": Experiment(PAPER_CONTROLLERS, (0.0,), None, generalisation.plan, generalisation.summarize),
 }
 """Experiments by subcommand name; ``all`` runs every one on its defaults."""
 
