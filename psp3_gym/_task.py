@@ -36,7 +36,16 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from psp3_gym._effects import EffectState, actuate, effects_of, measure, restart_effects, tip_force
+from psp3_gym._effects import (
+    STREAM_MODEL,
+    TIP_NONE,
+    EffectState,
+    actuate,
+    effects_of,
+    measure,
+    restart_effects,
+    tip_force,
+)
 from psp3_gym._kernels import (
     JIT,
     add,
@@ -179,7 +188,7 @@ def _actuators_and_disturbance(actions, active, restart, c, geo, st, eff, eff_st
             tau = actuate(k, tau, step, eff, eff_state, streams)
         for i in range(3):
             out.tau[k, i] = tau[i]
-        if eff.tip_kind != 0:
+        if eff.tip_kind != TIP_NONE:
             f = tip_force_map(vec(c.state[k, 0:3]), tip_force(k, step * st.dt, eff, eff_state, streams), geo)
             for i in range(3):
                 eff_state.external[k, i] = f[i]
@@ -207,7 +216,7 @@ def advance(actions, active, restart, plant, nominal, task, effects, carried, ef
     st = Settings(s_[0], s_[1], s_[2], s_[3], int(s_[4]))
     eff = effects_of(effects)
     differs = nom.differs[0]
-    pushed = eff.actuators or eff.tip_kind != 0
+    pushed = eff.actuators or eff.tip_kind != TIP_NONE
     if pushed:
         _actuators_and_disturbance(actions, active, restart, c, geo, st, eff, eff_state, streams, out)
     for k in range(c.state.shape[0]):
@@ -229,7 +238,7 @@ def advance(actions, active, restart, plant, nominal, task, effects, carried, ef
                 tau = command
                 for i in range(3):
                     out.tau[k, i] = tau[i]
-            elif eff.tip_kind == 0:
+            elif eff.tip_kind == TIP_NONE:
                 tau = vec(out.tau[k])
             else:
                 tau = add(vec(out.tau[k]), vec(eff_state.external[k]))
@@ -273,7 +282,7 @@ def _observe(k, measured, ref, differs, nominal_geo, nominal, alpha, c, streams,
     else:
         out.model[k, :] = c.plant_model[k, :]
     if alpha != 0.0:
-        function, rng_state = streams[k, 0, 0], streams[k, 0, 1]
+        function, rng_state = streams[k, STREAM_MODEL, 0], streams[k, STREAM_MODEL, 1]
         for j in range(21):
             u = next_double(function, rng_state)
             out.model[k, j] = out.model[k, j] * (1.0 + alpha * (2.0 * u - 1.0))

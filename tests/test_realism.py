@@ -316,3 +316,15 @@ def test_copied_and_unpickled_envs_run_their_own_effect_streams():
     steps = [[e.step(action)[0] for _ in range(5)] for e in (env, twins[1])]
     np.testing.assert_array_equal(np.array(steps[0]), np.array(ahead))
     np.testing.assert_array_equal(np.array(steps[1]), np.array(ahead))
+
+
+def test_packed_effects_have_the_kernel_layout():
+    from psp3_gym._effects import EFFECTS_SIZE
+
+    packed = Realism(viscous=1.0, observation_delay=2, actuator_lag=0.01,
+                     tip_force=TipForce("impulse", (1.0, 2.0, 3.0), start=0.5, duration=0.25)).pack(1e-3)
+    assert packed.shape == (EFFECTS_SIZE,)
+    np.testing.assert_array_equal(packed[[0, 5, 7, 9]], [1.0, 2.0, 0.0, 2.0])  # friction on, delays, impulse kind
+    np.testing.assert_allclose(packed[6], np.exp(-0.1), rtol=1e-15)  # lag factor exp(-dt / T)
+    np.testing.assert_array_equal(packed[10:15], [1.0, 2.0, 3.0, 0.5, 0.75])  # magnitude, start, end
+    assert packed[4] < 0  # dq measured directly
