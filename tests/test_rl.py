@@ -368,9 +368,9 @@ def test_hold_counter_and_reset(sac_folder, observation):
     ctrl = controllers.make(f"rl:{sac_folder}")
     calls = []
 
-    def policy_action(obs, rows):
+    def policy_action(obs, rows=None):
         calls.append(len(calls))
-        return np.full((len(rows), 3), 0.1 * len(calls))
+        return np.full((*np.shape(obs)[:-1], 3), 0.1 * len(calls))
 
     ctrl.policy_action = policy_action
     forces = [ctrl.predict(observation)[0][0] for _ in range(12)]
@@ -389,7 +389,7 @@ def test_residual_adds_the_base_action(pd_residual_folder, observation):
     assert np.all(np.abs(learned) <= 1.0)
     np.testing.assert_allclose(ctrl.predict(observation)[0], base + 50.0 * learned, rtol=0, atol=1e-9)
     ctrl.reset()
-    ctrl.policy_action = lambda obs, rows: np.zeros((len(rows), 3))
+    ctrl.policy_action = lambda obs, rows=None: np.zeros((*np.shape(obs)[:-1], 3))
     np.testing.assert_array_equal(ctrl.predict(observation)[0], base)  # zero learned action: exactly PD
 
 
@@ -402,7 +402,7 @@ def test_residual_on_a_fuzzy_base(tmp_path, observation):
     ctrl = controllers.make(f"rl:{out}")
     assert ctrl.agent.base.name == "it2-fctc" and ctrl.agent.base.training["training_noise"] == 0.25
     assert not ctrl.uses_model
-    ctrl.policy_action = lambda obs, rows: np.zeros((len(rows), 3))
+    ctrl.policy_action = lambda obs, rows=None: np.zeros((*np.shape(obs)[:-1], 3))
     np.testing.assert_array_equal(ctrl.predict(observation)[0], ctrl.agent.base.predict(observation)[0])
 
 
@@ -412,7 +412,7 @@ def test_model_based_residual_needs_the_model(ctc_residual_folder, observation):
     with pytest.raises(ValueError, match="needs model"):
         ctrl.predict(observation)
     _, info = short_env(noise_level=0.25).reset(seed=1)
-    ctrl.policy_action = lambda obs, rows: np.array([[1.0, 0.0, -0.5]])
+    ctrl.policy_action = lambda obs, rows=None: np.array([1.0, 0.0, -0.5])
     expected = controllers.make("ctc").predict(observation, model=info["model"])[0] + [100.0, 0.0, -50.0]
     np.testing.assert_allclose(ctrl.predict(observation, model=info["model"])[0], expected, rtol=0, atol=1e-9)
 

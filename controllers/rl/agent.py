@@ -45,8 +45,8 @@ class RLController(Controller):
         self.hold = agent.settings.hold
         self.force_map = ForceMap(agent.settings.force_scale, agent.base)
         self.recurrent = agent.settings.algo in RECURRENT
-        self._calls: np.ndarray | None = None  # per row: calls since the row's episode started
-        self._action: np.ndarray | None = None  # per row: the held learned action
+        self._calls: int | np.ndarray = 0  # calls since the episode started: shared, or per row once rows differ
+        self._action: np.ndarray | None = None  # per row: the held learned action (None: a fresh start)
         self._lstm: list | None = None  # per row: the LSTM state of a recurrent policy (None: a fresh one)
 
     @property
@@ -62,7 +62,7 @@ class RLController(Controller):
     def reset(self) -> None:
         """Start new episodes on every row: the next call computes a fresh learned action
         (from a fresh LSTM state for a recurrent policy)."""
-        self._calls = None
+        self._calls = 0
         self._action = None
         self._lstm = None
         self.force_map.reset()
@@ -77,10 +77,13 @@ class RLController(Controller):
             starts = np.asarray(episode_start, dtype=bool).reshape(-1)
             if starts.all():
                 self.reset()
-            elif starts.any() and self._calls is not None:
-                if starts.size != self._calls.size:
-                    raise ValueError(f"episode_start must hold one flag per row ({self._calls.size}), "
+            elif starts.any() and self._action is not None:
+                batch = self._action.shape[:-1]
+                if starts.size != int(np.prod(batch)):
+                    raise ValueError(f"episode_start must hold one flag per row ({int(np.prod(batch))}), "
                                      f"got {starts.size}")
+                if isinstance(self._calls, int):  # the rows' phases part from here on
+                    self._calls = np.full(batch, self._calls, dtype=np.int64)
                 self._calls.reshape(-1)[starts] = 0
                 if self._lstm is not None:
                     for row in np.flatnonzero(starts):
@@ -116,12 +119,13 @@ class RLController(Controller):
         if self._action is not None and self._action.shape[:-1] != batch:
             raise ValueError(f"observation batch {batch} differs from the episode's {self._action.shape[:-1]}: "
                              f"call reset() before driving other episodes")
-        if self._calls is None:
-            self._calls = np.zeros(batch, dtype=np.int64)
-            self._action = np.zeros((*batch, 3))
-        due = np.flatnonzero(self._calls % self.hold == 0)
-        if due.size:
-            self._action.reshape(-1, 3)[due] = self.policy_action(observation, due)
+        if isinstance(self._calls, int):  # every row in one phase (lockstep, the harness's case)
+            if self._calls % self.hold == 0:
+                self._action = self.policy_action(observation)
+        else:
+            due = np.flatnonzero(self._calls % self.hold == 0)
+            if due.size:
+                self._action.reshape(-1, 3)[due] = self.policy_action(observation, due)
         self._calls += 1
         return self.force_map(self._action, observation, model)
 
