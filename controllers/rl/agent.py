@@ -94,13 +94,17 @@ class RLController(Controller):
         """The deterministic learned actions in ``[-1, 1]^3`` of a (15,) or (N, 15) observation:
         (3,) or (N, 3), or (len(rows), 3) for the rows ``rows`` only; computed one row at a time.
         A recurrent policy advances the LSTM state of the rows it computes."""
-        if rows is None:
-            batch = np.shape(observation)[:-1]
-            return self.policy_action(observation, np.arange(int(np.prod(batch)))).reshape((*batch, 3))
         features = tracking_features(observation)
         if self.agent.normalizer is not None:
             features = self.agent.normalizer.normalize_obs(features)
-        features = features.reshape(-1, features.shape[-1])
+        if rows is None:
+            if features.ndim == 1:
+                return self._rows(features[None], range(1))[0]
+            return self._rows(features, range(len(features)))
+        return self._rows(features.reshape(-1, features.shape[-1]), rows)
+
+    def _rows(self, features: np.ndarray, rows) -> np.ndarray:
+        """Actions (len(rows), 3) of the rows ``rows`` of the (N, 21) normalised features, one row at a time."""
         predict = self.agent.model.predict
         if not self.recurrent:
             return np.array([predict(features[k], deterministic=True)[0] for k in rows], dtype=np.float64).reshape(-1, 3)
