@@ -782,3 +782,13 @@ def test_tensorboard_logs_hold_sb3_scalars_and_the_learning_curve(tmp_path, caps
         assert [e.step for e in logged] == [int(row["policy_steps"]) for row in curve]
         np.testing.assert_allclose([e.value for e in logged], [float(row[column]) for row in curve], rtol=1e-6)
     assert not any(p.name.startswith(".ppo.training-") for p in tmp_path.iterdir())
+
+
+def test_max_time_stops_learning_at_the_first_step_past_the_budget(tmp_path, capsys):
+    summary = train(TrainSettings(duration=DURATION, control_period=0.01, hyperparams=TINY_PPO), tmp_path / "ppo",
+                    eval_freq=0, progress=False, max_time=1e-9)
+    assert summary["policy_steps"] == TINY_PPO["n_envs"]  # one step of the 4 copies, then the budget is spent
+    assert controllers.make(f"rl:{tmp_path / 'ppo'}").agent.record["num_timesteps"] == 4
+    with pytest.raises(SystemExit) as exc:
+        main(cli_ppo(tmp_path / "x", "--max-time", "-1"))
+    assert exc.value.code == 2 and "--max-time must be a finite number of seconds > 0, got -1.0" in capsys.readouterr().err

@@ -1,7 +1,9 @@
 """Reinforcement learning for ``PSP3-v0`` with Stable-Baselines3 (the optional ``rl`` extra).
 
-``psp3-train`` (:mod:`controllers.rl.train`) trains SAC, TD3 or PPO, optionally as a
-residual on top of a zoo controller, and writes one model folder; ``controllers.make("rl:PATH")``
+``psp3-train`` (:mod:`controllers.rl.train`) trains SAC, TD3 or PPO, or SB3-contrib's
+RecurrentPPO, TQC or CrossQ, optionally as a residual on top of a zoo controller, and
+writes one model folder (``psp3-train tune``, :mod:`controllers.rl.tune`, searches its
+hyperparameters with Optuna); ``controllers.make("rl:PATH")``
 (:class:`controllers.rl.agent.RLController`) turns that folder into a zoo controller.
 
 Nothing here imports Stable-Baselines3 or torch at module level: they are imported
