@@ -288,3 +288,8 @@ def test_a_missing_search_space_file_exits_2_naming_it(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         train_main(tune_argv(tmp_path / "out", str(tmp_path / "nothing.yml")))
     assert exc.value.code == 2 and f"no search-space file at {tmp_path / 'nothing.yml'}" in capsys.readouterr().err
+
+
+def test_timeout_stops_starting_trials(tmp_path):
+    assert train_main(tune_argv(tmp_path / "out", space_file(tmp_path), "--trials", "5", "--timeout", "0.001")) == 0
+    assert len(load_study(tmp_path / "out").trials) == 1  # Optuna checks the timeout after each trial
