@@ -18,7 +18,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from controllers.rl.task import FEATURE_SIZE, ForceMap, tracking_features
-from psp3_gym.simulation import BatchSimulation, check_actions
+from psp3_gym.simulation import BatchSimulation, check_actions, reference_info
 from psp3_gym.validation import integer, number
 
 
@@ -175,10 +175,13 @@ class TrackingVecEnv(VecEnv):
         batch = sim.info(copies)
         model = batch["model"]
         infos = [{"model": {"M": M, "C": C, "G": G}, "tip": tip, "tip_ref": tip_ref, "tip_error": error,
-                  "time": t, "plant": dict(self._plants[k])}
-                 for k, M, C, G, tip, tip_ref, error, t in
+                  "time": t, "plant": dict(self._plants[k]), "true_state": true_state}
+                 for k, M, C, G, tip, tip_ref, error, t, true_state in
                  zip(copies, model["M"], model["C"], model["G"], batch["tip"], batch["tip_ref"],
-                     batch["tip_error"].tolist(), np.asarray(batch["time"]).tolist(), strict=True)]
+                     batch["tip_error"].tolist(), np.asarray(batch["time"]).tolist(), batch["true_state"], strict=True)]
+        if not step:
+            for k, info in zip(copies, infos, strict=True):
+                info["reference"] = reference_info(sim.references[k])
         if step:
             for info, tau, reward_tip, reward_force in zip(infos, sim.tau[copies], sim.rewards[copies, 1].tolist(),
                                                            sim.rewards[copies, 2].tolist(), strict=True):
