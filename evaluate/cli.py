@@ -22,6 +22,7 @@ from evaluate.execution import check_out
 from evaluate.experiments import EXPERIMENTS, AmbiguousKeys, default_settings, run
 from evaluate.plan import DEFAULT_SEEDS
 from psp3_gym import __version__
+from psp3_gym.realism import PRESETS
 from psp3_gym.references import make_reference
 from psp3_gym.rendering import check_size
 from psp3_gym.tasks import held_out_set
@@ -37,16 +38,18 @@ DESCRIPTIONS = {
     "sensitivity": "Eq. 18 over the antecedent width x IT2 blur and x consequent spread (the paper's open choices)",
     "claims": "the paper's seven claims, each with its numbers, 95% intervals and a verdict",
     "generalisation": "every controller on the 25 held-out test paths: mean tip error and SAE per path family",
+    "robustness": "every controller on a robot as it really is: friction, sensor noise, delay, actuator lag, "
+                  "tip force, each alone at three levels",
     "all": "every experiment but sensitivity on its defaults, and the report",
 }
-IN_ALL = ("table2", "sweep", "timing", "paths", "surfaces", "mismatch", "claims", "generalisation")
+IN_ALL = ("table2", "sweep", "timing", "paths", "surfaces", "mismatch", "claims", "generalisation", "robustness")
 """The experiments of ``psp3-eval all`` (``sensitivity`` is its own command: a grid of 160 settings)."""
 FIXED_CONTROLLERS = ("surfaces", "sensitivity", "claims")
 """Experiments whose controllers are fixed (the two fuzzy ones; the claims' own): no ``--controllers``."""
 FIXED_NOISE = ("claims",)
 """Experiments whose noise levels are fixed (each claim names its own): no ``--noise``."""
 PLANT_OPTIONS = ("table2", "sweep", "mismatch")
-"""Experiments with ``--model-error`` and ``--payload``."""
+"""Experiments with ``--model-error``, ``--payload`` and ``--realism``."""
 TEST_SET = ("generalisation",)
 """Experiments on the held-out test set (``psp3_gym.tasks.held_out_set``): no ``--reference``."""
 CONTROL_PERIOD = 1e-3
@@ -177,6 +180,9 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--model-error", type=model_error_list, default=plant.model_error, metavar="BETAS",
                            help="structural errors beta in [0, 0.5] of the plant: each mass and inertia drawn "
                                 f"within +-beta per episode, comma-separated (default {_fmt(plant.model_error)})")
+            p.add_argument("--realism", choices=list(PRESETS), default="none",
+                           help="the robot's friction, sensors, actuators and tip force: a preset (docs/design.md, "
+                                "\"Realism\"; default none, the ideal robot)")
             p.add_argument("--payload", type=payload_list, default=plant.payload, metavar="KGS",
                            help="unknown payloads at the plant's tool tip, kg, comma-separated "
                                 f"(default {_fmt(plant.payload)})")
@@ -303,7 +309,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         parser.error(str(exc))
     common = {"methods": args.methods, "seeds": args.seeds, "duration": args.duration}
-    for name in ("controllers", "noise", "model_error", "payload", "reference"):
+    for name in ("controllers", "noise", "model_error", "payload", "reference", "realism"):
         if hasattr(args, name):
             common[name] = getattr(args, name)
     experiments = {name: default_settings(name, **common) for name in names}

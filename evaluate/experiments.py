@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evaluate import claims, generalisation, mismatch, plots, report, sensitivity, storage
+from evaluate import claims, generalisation, mismatch, plots, report, robustness, sensitivity, storage
 from evaluate.execution import Job, Tally, execute_jobs
 from evaluate.plan import (
     BUDGET_MS,
@@ -142,6 +142,7 @@ EXPERIMENTS: dict[str, Experiment] = {
     "sensitivity": Experiment(FUZZY, (0.0, 0.25), None, sensitivity.plan, sensitivity.summarize),
     "claims": Experiment(PAPER_CONTROLLERS, (0.0, 0.25), None, claims.plan, claims.summarize),
     "generalisation": Experiment(PAPER_CONTROLLERS, (0.0,), None, generalisation.plan, generalisation.summarize),
+    "robustness": Experiment((*PAPER_CONTROLLERS, *UNCERTAINTY), (0.0,), None, robustness.plan, robustness.summarize),
 }
 """Experiments by subcommand name; ``all`` runs every one on its defaults."""
 

@@ -42,7 +42,8 @@ def controller_methods(name: str) -> tuple[str | None, ...]:
 class Settings:
     """What an experiment runs: controllers, rule-learning methods of the controllers that
     have them, noise levels (alpha), seeds, the reference and its length (s; None: its own),
-    and the plants: structural errors beta and payloads (kg), crossed."""
+    and the plants: structural errors beta and payloads (kg), crossed, and the robot's realism
+    (a preset of :data:`psp3_gym.realism.PRESETS`: friction, sensors, actuators, tip force)."""
 
     controllers: tuple[str, ...] = PAPER_CONTROLLERS
     methods: tuple[str, ...] = ("max", "mean")
@@ -52,6 +53,7 @@ class Settings:
     duration: float | None = None
     model_error: tuple[float, ...] = (0.0,)
     payload: tuple[float, ...] = (0.0,)
+    realism: str = "none"
 
     def methods_of(self, name: str) -> tuple[str | None, ...]:
         """The methods controller ``name`` runs with (``(None,)`` if it has none)."""
@@ -60,8 +62,10 @@ class Settings:
 
     def specs(self, controllers_: tuple[str, ...] | None = None, *, timing: bool = False, **fields) -> list[RunSpec]:
         """Every (controller, method, noise, beta, payload, seed) run of ``controllers_``
-        (default: all); ``fields`` are further :meth:`RunSpec.make` arguments."""
+        (default: all); ``fields`` are further :meth:`RunSpec.make` arguments (``realism``
+        overrides the settings' preset)."""
         names = self.controllers if controllers_ is None else controllers_
+        fields = {"realism": self.realism, **fields}
         return [RunSpec.make(name, method, noise, seed, reference=self.reference, duration=self.duration,
                              timing=timing, model_error=beta, payload=payload, **fields)
                 for name in names for method in self.methods_of(name)

@@ -213,3 +213,32 @@ def plot_generalisation(path: Path, families: Sequence[dict], order: Sequence[st
                title=f"alpha = {noise:g}: held-out test paths by family")
         ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
     return _save(fig, path)
+
+
+def plot_robustness(path: Path, table: Sequence[dict], effects: Sequence[str]) -> Path:
+    """SAE (m, log scale, mean and 95% CI) against the level of each effect (0: the ideal
+    robot), one panel per effect, one line per controller (:func:`evaluate.robustness.summarize` entries)."""
+    noises = sorted({e["noise"] for e in table})
+    fig = Figure(figsize=(4.2 * len(effects), 3.8 * max(len(noises), 1)), layout="constrained")
+    for row, noise in enumerate(noises):
+        ideal = {(e["controller"], e["method"]): e for e in table if e["noise"] == noise and e["effect"] == "ideal"}
+        for col, effect in enumerate(effects):
+            ax = fig.add_subplot(len(noises), len(effects), row * len(effects) + col + 1)
+            for (controller, method), base in ideal.items():
+                entries = [base] + [e for e in table if e["noise"] == noise and e["effect"] == effect
+                                    and (e["controller"], e["method"]) == (controller, method)]
+                entries = [e for e in entries if e["measures"]["sae"]["mean"]]
+                if not entries:
+                    continue
+                x = np.arange(len(entries), dtype=float)
+                mean, low, high = _band([e["measures"]["sae"] for e in entries])
+                ax.errorbar(x, mean, yerr=[mean - low, high - mean], marker="o", ms=3, capsize=2,
+                            ls="--" if method == "mean" else "-", label=_label(controller, method))
+                _mark_incomplete(ax, x, mean, entries)
+            levels = ["off", *dict.fromkeys(e["level"] for e in table if e["effect"] == effect)]
+            ax.set_xticks(range(len(levels)), levels, fontsize=7, rotation=15)
+            ax.set(yscale="log", ylabel="SAE of the tool tip (m)", title=f"{effect}, alpha = {noise:g}")
+            if col == 0:
+                ax.legend(fontsize=6)
+    return _save(fig, path)
+

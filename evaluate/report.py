@@ -273,6 +273,25 @@ def _generalisation(exp: dict) -> list[str]:
     return lines
 
 
+def _robustness(exp: dict) -> list[str]:
+    lines = ["## Robustness: a robot as it really is", "", "![robustness](robustness.png)", "",
+             "One effect at a time on the ideal robot (levels: `evaluate/robustness.py`, laws: docs/design.md, "
+             "\"Realism\"), SAE of the tool tip (m) and, below, the mean tip error (mm), mean ± 95% CI half-width "
+             "over the seeds. " + COMPLETION_NOTE, ""]
+    table = exp["aggregates"]
+    labels = list(dict.fromkeys(_label(e) for e in table))
+    cells = {(_label(e), e["noise"], e["effect"], e["level"]): e for e in table}
+    for noise in sorted({e["noise"] for e in table}):
+        for effect, levels in exp["levels"].items():
+            header = ["controller", "off", *levels]
+            for measure, digits in (("sae", 3), ("mean_tip_error_mm", 3)):
+                rows = [[label] + [cell(cells[key], measure, digits) if (key := (label, noise, *el)) in cells else "–"
+                                   for el in (("ideal", "off"), *((effect, lv) for lv in levels))] for label in labels]
+                what = "SAE (m)" if measure == "sae" else "mean tip error (mm)"
+                lines += [f"α = {noise:g}, {effect}, {what}:", "", *_table(header, rows), ""]
+    return lines
+
+
 def _failures(runs: list[dict]) -> list[str]:
     failed = [r for r in runs if r["status"] != "ok"]
     terminated = [r["key"] for r in runs if r["status"] == "ok" and r["terminated"]]
@@ -289,7 +308,8 @@ def _failures(runs: list[dict]) -> list[str]:
 
 SECTIONS = {"table2": _table2, "timing": _timing, "sweep": _sweep,
             "paths": lambda exp: _figures("Figs. 9-10: followed paths", exp), "surfaces": _surfaces,
-            "mismatch": _mismatch, "sensitivity": _sensitivity, "claims": _claims, "generalisation": _generalisation}
+            "mismatch": _mismatch, "robustness": _robustness, "sensitivity": _sensitivity, "claims": _claims,
+            "generalisation": _generalisation}
 """The report's sections, in order, by experiment."""
 
 

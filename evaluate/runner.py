@@ -33,6 +33,7 @@ from psp3_gym import __version__
 from psp3_gym.env import PSP3Env
 from psp3_gym.noise import perturb_model
 from psp3_gym.params import UNCERTAIN_FIELDS, RobotParams
+from psp3_gym.realism import PRESETS, Realism, make_realism
 from psp3_gym.references import HarmonicReference, make_reference
 from psp3_gym.simulation import reference_info
 from psp3_gym.tasks import TEST_PREFIX, TRAINING, held_out_path
@@ -55,6 +56,31 @@ def safe_name(text: str) -> str:
     return "".join(c if c in _PLAIN else "".join(f"_{b:02x}" for b in c.encode()) for c in text)
 
 
+def realism_pairs(realism) -> tuple[tuple[str, Any], ...]:
+    """The fields of ``realism`` (a :class:`psp3_gym.Realism`, a preset name, or field pairs/dict)
+    that differ from the ideal robot's, as sorted pairs; ValueError for a bad field or value."""
+    if isinstance(realism, (str, Realism)):
+        realism = make_realism(realism)
+    else:
+        realism = Realism(**dict(realism))
+    ideal = Realism()
+    return tuple(sorted((f.name, getattr(realism, f.name)) for f in dataclasses.fields(Realism)
+                        if getattr(realism, f.name) != getattr(ideal, f.name)))
+
+
+def realism_record(pairs: tuple[tuple[str, Any], ...]) -> dict:
+    """Realism field pairs as a results record holds them (a tip force as a dict of its fields)."""
+    return {k: dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v for k, v in pairs}
+
+
+def realism_tag(pairs: tuple[tuple[str, Any], ...]) -> str:
+    """A short name of realism field pairs: ``r-<preset>`` for a preset's, else ``r`` and a digest."""
+    for name, preset in PRESETS.items():
+        if realism_pairs(preset) == pairs:
+            return f"r-{name}"
+    return "r" + _digest(repr(pairs))[:12]
+
+
 def _options(options) -> tuple[tuple[str, Any], ...]:
     """Keyword options as a sorted tuple of pairs (hashable, order-free)."""
     return tuple(sorted(dict(options).items()))
@@ -72,8 +98,9 @@ class RunSpec:
     payload: unknown point mass at the plant's tool tip, kg. plant: factors of
     :data:`psp3_gym.params.UNCERTAIN_FIELDS` for an explicit plant (None: nominal).
     params: controller constructor arguments beyond the registry defaults. fit: extra
-    ``fit()`` arguments. Both as sorted ``(name, value)`` pairs; build them with
-    :meth:`make`.
+    ``fit()`` arguments. realism: the fields of the plant's :class:`psp3_gym.Realism` that
+    differ from its defaults (friction, sensors, actuators, tip force; empty: the ideal
+    robot). All three as sorted ``(name, value)`` pairs; build them with :meth:`make`.
     """
 
     controller: str
@@ -88,13 +115,16 @@ class RunSpec:
     plant: tuple[float, ...] | None = None
     params: tuple[tuple[str, Any], ...] = ()
     fit: tuple[tuple[str, Any], ...] = ()
+    realism: tuple[tuple[str, Any], ...] = ()
 
     @classmethod
     def make(cls, controller: str, method: str | None, noise: float, seed: int, *, params=(), fit=(),
-             plant=None, **fields) -> RunSpec:
-        """A spec with ``params`` and ``fit`` given as dicts (or pairs) and ``plant`` as any sequence."""
+             plant=None, realism=(), **fields) -> RunSpec:
+        """A spec with ``params``, ``fit`` and ``realism`` given as dicts (or pairs; ``realism`` also
+        as a :class:`psp3_gym.Realism` or a preset name) and ``plant`` as any sequence."""
         return cls(controller, method, float(noise), int(seed), params=_options(params), fit=_options(fit),
-                   plant=None if plant is None else tuple(float(f) for f in plant), **fields)
+                   plant=None if plant is None else tuple(float(f) for f in plant), realism=realism_pairs(realism),
+                   **fields)
 
     @property
     def reference_tag(self) -> str:
@@ -115,6 +145,8 @@ class RunSpec:
             parts.append("plant" + "x".join(exact(f) for f in self.plant))
         parts += [f"{k}{exact(v)}" if isinstance(v, float) else f"{k}-{safe_name(str(v))}"
                   for k, v in self.params + self.fit]
+        if self.realism:
+            parts.append(realism_tag(self.realism))
         return "-".join(parts)
 
     @property
@@ -141,7 +173,7 @@ class RunSpec:
         """The env's arguments (the plant included)."""
         plant = None if self.plant is None else RobotParams().scaled(self.plant)
         return {"noise_level": self.noise, "reference": self.make_reference(), "model_error": self.model_error,
-                "payload": self.payload, "plant_params": plant}
+                "payload": self.payload, "plant_params": plant, "realism": Realism(**dict(self.realism))}
 
     def controller_kwargs(self) -> dict:
         """``controllers.make`` arguments: ``params`` and the method."""
@@ -150,7 +182,8 @@ class RunSpec:
     def to_record(self) -> dict:
         """The spec as JSON-ready record fields."""
         fields = dataclasses.asdict(self)
-        fields.update(params=dict(self.params), fit=dict(self.fit), plant=None if self.plant is None else list(self.plant))
+        fields.update(params=dict(self.params), fit=dict(self.fit), plant=None if self.plant is None else list(self.plant),
+                      realism=realism_record(self.realism))
         return fields
 
 

@@ -11,7 +11,7 @@ from scipy import stats
 from evaluate.measures import MEASURES, performance
 
 GROUP_FIELDS = ("controller", "method", "noise", "reference", "duration", "timing", "model_error", "payload", "plant",
-                "params", "fit")
+                "params", "fit", "realism")
 """Run fields that define a setting; the runs of a setting differ only by their seed."""
 
 

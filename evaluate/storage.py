@@ -29,8 +29,9 @@ import numpy as np
 from evaluate.measures import MEASURES
 
 CSV_COLUMNS = ("key", "controller", "method", "noise", "seed", "reference", "duration", "timing", "model_error",
-               "payload", "plant", "params", "fit", "status", "steps", "terminated", *MEASURES, "wall_time_s", "error")
-"""Columns of ``results.csv``: the run's setting (``plant``, ``params`` and ``fit`` as JSON), status
+               "payload", "plant", "params", "fit", "realism", "status", "steps", "terminated", *MEASURES, "wall_time_s",
+               "error")
+"""Columns of ``results.csv``: the run's setting (``plant``, ``params``, ``fit``, ``realism`` as JSON), status
 and measures (units in :data:`MEASURES`)."""
 
 
@@ -122,7 +123,7 @@ def write_csv(path: Path, records: Sequence[dict]) -> Path:
     writer.writeheader()
     for record in records:
         row = {k: "" if record.get(k) is None else record[k] for k in CSV_COLUMNS}
-        for k in ("plant", "params", "fit"):
+        for k in ("plant", "params", "fit", "realism"):
             if row[k] != "":
                 row[k] = json.dumps(_plain(row[k]), sort_keys=True)
         row["error"] = row["error"].strip().splitlines()[-1] if row["error"] else ""

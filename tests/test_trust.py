@@ -251,3 +251,39 @@ def test_every_help_page_prints(capsys):
             main(argv)
         assert exit_.value.code == 0
     assert "95% intervals" in capsys.readouterr().out
+
+
+# ---------------------------------------------------------------------------- realism in the harness
+
+def test_robustness_runs_every_effect_and_level_and_names_them(tmp_path):
+    from evaluate import robustness
+
+    assert main(["robustness", "--controllers", "ctc", "--seeds", "2", "--duration", "0.2", "--jobs", "1",
+                 "--out", str(tmp_path)]) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    table = results["experiments"]["robustness"]["aggregates"]
+    levels = {(e["effect"], e["level"]) for e in table}
+    assert levels == {("ideal", "off")} | {(effect, label) for effect, rows in robustness.LEVELS.items()
+                                           for label, _ in rows}
+    sae = {(e["effect"], e["level"]): e["measures"]["sae"]["mean"] for e in table}
+    friction = [sae["friction", label] for label, _ in robustness.LEVELS["friction"]]
+    assert sae["ideal", "off"] < friction[0] < friction[1] < friction[2]  # friction unknown to the CTC's model
+    assert (tmp_path / "robustness.png").read_bytes().startswith(b"\x89PNG")
+    with open(tmp_path / "results.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["realism"] for r in rows if "tip_force" in r["realism"]}  # the column tells the settings apart
+    # a rerun reuses every run, read back from JSON (tuples become lists)
+    assert main(["robustness", "--controllers", "ctc", "--seeds", "2", "--duration", "0.2", "--jobs", "1",
+                 "--out", str(tmp_path)]) == 0
+
+
+def test_a_realism_preset_reaches_the_env_and_the_key():
+    spec = RunSpec.make("ctc", None, 0.0, 0, realism="harsh")
+    assert spec.key == "ctc-ellipse-a0-r-harsh-s0"
+    from psp3_gym.realism import PRESETS
+
+    assert spec.env_kwargs()["realism"] == PRESETS["harsh"]
+    assert RunSpec.make("ctc", None, 0.0, 0, realism="none") == RunSpec.make("ctc", None, 0.0, 0)
+    with pytest.raises(SystemExit) as exit_:
+        main(["table2", "--realism", "rough", "--out", "/tmp/unused-realism"])
+    assert exit_.value.code == 2

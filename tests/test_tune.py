@@ -26,6 +26,7 @@ from controllers.rl.settings import ALGORITHMS, TrainSettings
 from controllers.rl.train import EVAL_SEED_OFFSET, build
 from controllers.rl.train import main as train_main
 from controllers.rl.tune import (
+    EVAL_REFERENCES,
     SEARCH_SPACE_FILE,
     TuneSettings,
     crash_scored_error_mm,
@@ -101,8 +102,8 @@ def test_crash_scored_error_counts_the_steps_after_a_crash():
 
 
 def test_evaluation_references_exclude_the_training_one():
-    assert TuneSettings().references(TrainSettings()) == ("figure-eight", "random-1", "random-2")
-    assert TuneSettings().references(TrainSettings(reference="figure-eight")) == ("random-1", "random-2")
+    assert TuneSettings().references(TrainSettings()) == ("figure-eight", "test-large-0", "test-fast-0")
+    assert TuneSettings().references(TrainSettings(reference="figure-eight")) == ("test-large-0", "test-fast-0")
     with pytest.raises(ValueError, match="eval_references must be paths other than the training reference 'ellipse'"):
         TuneSettings(eval_references=("ellipse", "figure-eight")).references(TrainSettings())
     with pytest.raises(ValueError, match="reference must be one of"):
@@ -148,7 +149,7 @@ def test_study_outputs_and_the_best_hyperparameters_file(tmp_path, capsys):
     ctrl = controllers.make(f"rl:{out / 'trials' / f'trial_{best.number}'}")
     settings = ctrl.agent.settings
     errors = []
-    for reference in ("figure-eight", "random-1", "random-2"):
+    for reference in EVAL_REFERENCES:
         sim = TrainSettings(reference=reference, duration=DURATION).make_simulation(2)
         episodes = run_episodes(ctrl, sim, [settings.seed + EVAL_SEED_OFFSET + i for i in range(2)])
         errors.append(crash_scored_error_mm(episodes, sim.max_steps, settings.termination_penalty))

@@ -10,8 +10,10 @@ import controllers
 from controllers.base import Controller
 from controllers.registry import spec
 from controllers.rl.task import ForceMap
-from psp3_gym.references import REFERENCES, HarmonicReference, make_reference
+from psp3_gym.realism import PRESETS
+from psp3_gym.references import DISTRIBUTION_NAME, REFERENCES, HarmonicReference, make_reference
 from psp3_gym.simulation import BatchSimulation
+from psp3_gym.tasks import TEST_PREFIX, TRAINING, PathDistribution, held_out_path
 from psp3_gym.validation import integer, number
 
 ALGORITHMS = ("sac", "td3", "ppo", "recurrent-ppo", "tqc", "crossq")
@@ -40,6 +42,14 @@ RESIDUAL_SCALE = 100.0
 """Default force of a unit learned action on top of a base controller, N."""
 
 
+def training_path(name: str) -> HarmonicReference | PathDistribution:
+    """The path ``name`` names: ``"random"`` the training distribution (a new path per episode),
+    ``"test-..."`` a held-out test path (for evaluations), else :func:`psp3_gym.references.make_reference`."""
+    if name == DISTRIBUTION_NAME:
+        return TRAINING
+    return held_out_path(name) if name.startswith(TEST_PREFIX) else make_reference(name)
+
+
 @dataclass(frozen=True)
 class TrainSettings:
     """Everything that defines a training run (saved as ``settings.json`` beside the model).
@@ -48,7 +58,8 @@ class TrainSettings:
         algo: one of :data:`ALGORITHMS`.
         noise: Eq. 17 alpha of the training env's model noise (and of a fuzzy base's
             training data), in [0, 1]. A policy without a model-based base never sees the model.
-        reference: reference name (``"ellipse"``, ``"figure-eight"``, ``"random"``, ``"random-SEED"``).
+        reference: reference name (``"ellipse"``, ``"figure-eight"``, ``"random-SEED"``), or ``"random"``:
+            the training distribution, a new path drawn at every episode (:data:`psp3_gym.tasks.TRAINING`).
         duration: reference length in s (None: the reference's own, 4 s); a multiple of 1 ms.
         initial_error: largest initial joint displacement of a training episode, m, in [0, 0.02].
         model_error: domain randomisation: every training episode draws its plant's masses
@@ -65,6 +76,8 @@ class TrainSettings:
             (``seed + 10000 + i``) and a fuzzy base's fit.
         hyperparams: overrides of the algorithm's entry in the hyperparameter file.
         hyperparams_file: that file (None: the package's ``hyperparams.yml``).
+        realism: the training robot's friction, sensors, actuators and tip force, a preset of
+            :data:`psp3_gym.realism.PRESETS` (``"none"``: the ideal robot).
     """
 
     algo: str = "ppo"
@@ -81,6 +94,7 @@ class TrainSettings:
     seed: int = 0
     hyperparams: dict[str, Any] = field(default_factory=dict)
     hyperparams_file: str | None = None
+    realism: str = "none"
 
     def __post_init__(self):
         if self.algo not in ALGORITHMS:
@@ -88,10 +102,12 @@ class TrainSettings:
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen dataclass)
         set_("noise", number("noise", self.noise, 0.0, 1.0))
         try:
-            make_reference(self.reference)
+            training_path(self.reference)
         except ValueError:
-            raise ValueError(f"reference must be one of {', '.join(REFERENCES)} or 'random-SEED', "
-                             f"got {self.reference!r}") from None
+            raise ValueError(f"reference must be one of {', '.join(REFERENCES)}, 'random-SEED', 'random' (the "
+                             f"training distribution) or a held-out test path, got {self.reference!r}") from None
+        if self.reference == DISTRIBUTION_NAME and self.duration is not None:
+            raise ValueError("duration must be None for reference 'random': every drawn path has its own")
         if self.duration is not None:
             set_("duration", number("duration", self.duration, 0.0, 3600.0, low_open=True))
             if abs(round(self.duration / ENV_DT) * ENV_DT - self.duration) > 1e-9:
@@ -99,6 +115,8 @@ class TrainSettings:
         set_("initial_error", number("initial_error", self.initial_error, 0.0, 0.02))
         set_("model_error", number("model_error", self.model_error, 0.0, 0.5))
         set_("payload", number("payload", self.payload, 0.0, 1000.0))
+        if self.realism not in PRESETS:
+            raise ValueError(f"realism must be one of {', '.join(PRESETS)}, got {self.realism!r}")
         set_("control_period", number("control_period", self.control_period, ENV_DT, 0.1))
         if abs(self.hold * ENV_DT - self.control_period) > 1e-9:
             raise ValueError(f"control_period must be a multiple of the env's {ENV_DT:g} s, got {self.control_period!r}")
@@ -134,18 +152,19 @@ class TrainSettings:
         base = f"-res-{self.residual}" if self.residual else ""
         duration = "" if self.duration is None else f"-d{self.duration:g}"
         plant = (f"-b{self.model_error:g}" if self.model_error else "") + (f"-p{self.payload:g}" if self.payload else "")
-        return f"{self.algo}{base}-{self.reference}{duration}{plant}-a{self.noise:g}-s{self.seed}"
+        realism = "" if self.realism == "none" else f"-r-{self.realism}"
+        return f"{self.algo}{base}-{self.reference}{duration}{plant}{realism}-a{self.noise:g}-s{self.seed}"
 
-    def make_reference(self) -> HarmonicReference:
-        """The training reference, shortened to ``duration`` if given."""
-        reference = make_reference(self.reference)
+    def make_reference(self) -> HarmonicReference | PathDistribution:
+        """The training reference, shortened to ``duration`` if given (a path distribution for ``"random"``)."""
+        reference = training_path(self.reference)
         return reference if self.duration is None else dataclasses.replace(reference, duration=self.duration)
 
     def make_simulation(self, num_envs: int) -> BatchSimulation:
         """``num_envs`` copies of the training task's plant, noise, reference and initial error."""
         return BatchSimulation(num_envs, noise_level=self.noise, reference=self.make_reference(), dt=ENV_DT,
                                force_limit=FORCE_LIMIT, initial_error=self.initial_error,
-                               model_error=self.model_error, payload=self.payload)
+                               model_error=self.model_error, payload=self.payload, realism=self.realism)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready fields."""

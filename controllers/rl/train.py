@@ -38,6 +38,7 @@ from controllers.registry import available
 from controllers.rl import require_sb3
 from controllers.rl.hyperparams import Hyperparams, parse_overrides, read_file, resolve
 from controllers.rl.settings import ALGORITHMS, ON_POLICY, TrainSettings, algorithm_class, make_base, make_vec_env
+from psp3_gym.realism import PRESETS
 
 EVAL_SEED_OFFSET = 10_000
 """Evaluation episode ``i`` is seeded ``seed + EVAL_SEED_OFFSET + i``."""
@@ -310,7 +311,8 @@ def add_task_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--noise", type=float, default=d.noise,
                         help="Eq. 17 model noise alpha of the training env, in [0, 1] (default: %(default)s)")
     parser.add_argument("--reference", default=d.reference,
-                        help="ellipse, figure-eight, random or random-SEED (default: %(default)s)")
+                        help="ellipse, figure-eight, random-SEED, or random: a new path from the training "
+                             "distribution every episode (default: %(default)s)")
     parser.add_argument("--duration", type=float, default=None,
                         help="reference length in s, a multiple of 1 ms (default: the reference's, 4 s)")
     parser.add_argument("--initial-error", type=float, default=d.initial_error,
@@ -322,6 +324,9 @@ def add_task_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--payload", type=float, default=d.payload,
                         help="point mass at the training plant's tool tip, unknown to the model, kg, "
                              "in [0, 1000] (default: %(default)s)")
+    parser.add_argument("--realism", choices=list(PRESETS), default=d.realism,
+                        help="the training robot's friction, sensors, actuators and tip force: a preset "
+                             "(default: %(default)s, the ideal robot)")
     parser.add_argument("--control-period", type=float, default=d.control_period,
                         help="policy control period in s, a multiple of the env's 1 ms (default: %(default)s)")
     parser.add_argument("--residual", choices=[n for n in available() if not n.endswith(":PATH")], default=None,
@@ -352,7 +357,7 @@ def task_settings(args: argparse.Namespace) -> TrainSettings:
                          initial_error=args.initial_error, model_error=args.model_error, payload=args.payload,
                          control_period=args.control_period, residual=args.residual, action_scale=args.action_scale,
                          termination_penalty=args.termination_penalty, seed=args.seed, hyperparams=overrides,
-                         hyperparams_file=args.hyperparams_file)
+                         hyperparams_file=args.hyperparams_file, realism=args.realism)
 
 
 def build_parser() -> argparse.ArgumentParser:

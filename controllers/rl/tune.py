@@ -52,7 +52,7 @@ from psp3_gym.validation import integer, number
 SEARCH_SPACE_FILE = importlib.resources.files("controllers.rl") / "search_space.yml"
 """The package's search spaces (a package resource)."""
 
-EVAL_REFERENCES = ("figure-eight", "random-1", "random-2")
+EVAL_REFERENCES = ("figure-eight", "test-large-0", "test-fast-0")
 """The default evaluation paths of a trial (the training reference, if among them, is left out)."""
 
 TYPES = ("float", "int", "categorical")
