@@ -11,6 +11,7 @@ training noise), so the spread panel is only run at alpha > 0.
 from __future__ import annotations
 
 import itertools
+import json
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +62,8 @@ def plan(settings: Settings) -> list[Job]:
 
 def _pair(record: dict) -> tuple:
     """T1 and IT2 runs pair when all but the controller and its blur and spread agree."""
-    fields = tuple(record.get(f) for f in GROUP_FIELDS if f not in ("controller", "params", "plant", "fit"))
+    fields = tuple(json.dumps(record.get(f), sort_keys=True) for f in GROUP_FIELDS
+                   if f not in ("controller", "params", "plant", "fit"))
     return (*fields, record["params"]["sigma_fraction"])
 
 
