@@ -405,7 +405,7 @@ def test_all_writes_every_file(tmp_path):
     results = json.loads((out / "results.json").read_text())
     assert results["schema"] == experiments.SCHEMA and results["command"] == "all"
     assert set(results["experiments"]) == {"table2", "sweep", "timing", "paths", "surfaces", "mismatch", "claims",
-                                           "generalisation"}
+                                           "generalisation", "robustness"}
     assert {"numpy", "scipy", "psp3", "python"} <= set(results["versions"])
     keys = [r["key"] for r in results["runs"]]
     assert len(keys) == len(set(keys)) and all(r["status"] == "ok" for r in results["runs"])
@@ -428,7 +428,8 @@ def test_all_writes_every_file(tmp_path):
     assert len(rows) == 1 + len(keys) and rows[0].startswith("key,controller,method,noise,seed")
     report = (out / "report.md").read_text()
     for heading in ("Table 2", "Table 3", "Fig. 12", "Figs. 9-10", "Fig. 11", "255 ms", "full ellipse only",
-                    "Structural uncertainty", "The paper's claims over 1 seeds"):
+                    "Structural uncertainty", "The paper's claims over 1 seeds", "Robustness: a robot as it really is",
+                    "Generalisation: held-out test paths"):
         assert heading in report
     assert "0.5354" not in report.split("Structural uncertainty")[0]  # the paper's Table 2 is for the full ellipse
     results["experiments"]["table2"]["settings"]["duration"] = None
@@ -437,7 +438,7 @@ def test_all_writes_every_file(tmp_path):
     figures = [f for e in results["experiments"].values() for f in e.get("figures", [])]
     assert sorted(figures) == sorted(["sweep.png", "surfaces-max.png", "surfaces-mean.png", "paths-a0-max.png",
                                       "paths-a0-mean.png", "paths-a0.25-max.png", "paths-a0.25-mean.png",
-                                      "mismatch.png", "adaptive-estimates.png", "generalisation.png"])
+                                      "mismatch.png", "adaptive-estimates.png", "generalisation.png", "robustness.png"])
     for name in figures:
         data = (out / name).read_bytes()
         assert data.startswith(PNG_SIGNATURE) and len(data) > 10_000 and f"]({name})" in report
