@@ -677,7 +677,8 @@ def read_only_folder(tmp_path: Path) -> Path:
         except OSError:
             return candidate
         (candidate / "psp3-probe").rmdir()
-    pytest.skip("no read-only folder available to this user")
+    raise AssertionError("found no folder this process cannot write (chmod 555, /sys, /proc/sys): "
+                         "the read-only case is untested here")
 
 
 def test_cli_read_only_output_folder_exits_2_before_any_work(tmp_path, capsys, monkeypatch):
