@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from numba import njit
 
@@ -192,6 +193,16 @@ def _actuators_and_disturbance(actions, active, restart, c, geo, st, eff, eff_st
             f = tip_force_map(vec(c.state[k, 0:3]), tip_force(k, step * st.dt, eff, eff_state, streams), geo)
             for i in range(3):
                 eff_state.external[k, i] = f[i]
+
+
+def entry_point(kernel, *example):
+    """The machine code of the numba ``kernel`` for the types of the ``example`` arguments.
+
+    A call of it skips numba's type dispatch, which on every call types each argument: for
+    :func:`advance`'s nested tuples of about 30 arrays, 1.5 us of the 6 us a single-env step
+    costs. Call it only with arguments of exactly these types (dtype, dimensions, layout).
+    """
+    return kernel.compile(tuple(numba.typeof(value) for value in example))
 
 
 @njit(**JIT)

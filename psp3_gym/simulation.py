@@ -127,15 +127,24 @@ class BatchSimulation:
             return getattr(self.config, name)
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
+    def __getstate__(self) -> dict:
+        """Everything but the kernel's machine code (rebuilt by :meth:`__setstate__`)."""
+        return {key: value for key, value in self.__dict__.items() if key != "_advance_kernel"}
+
     def __setstate__(self, state: dict) -> None:
         """Copies and unpickled engines pass their own arrays (and generator addresses) to the kernel."""
         self.__dict__.update(state)
         self._pack()
 
     def _pack(self) -> None:
-        """The kernel's argument tuples (rebuilt whenever an array of them is replaced)."""
+        """The kernel's argument tuples and its machine code for their types (rebuilt whenever an
+        array of them is replaced). Its per-call arguments are those of :meth:`_advance`: (N, 3)
+        float64 forces and two (N,) bool masks, of any strides."""
         self._args = (tuple(self.plant), tuple(self.nominal), tuple(self.task), self.effects, tuple(self.carried),
                       tuple(self.effect_state), self.streams.addresses, tuple(self.outputs))
+        n = self.num_envs
+        forces, mask = np.zeros((2 * n, 3))[::2], np.zeros(2 * n, dtype=bool)[::2]  # strided: typed for any layout
+        self._advance_kernel = _task.entry_point(_task.advance, forces, mask, mask, *self._args)
 
     @property
     def mismatch(self) -> bool:
@@ -183,7 +192,7 @@ class BatchSimulation:
             self.streams.update(rngs)
         if restart.any():
             self._draw_restarts(rngs, restart)
-        _task.advance(actions, active, restart, *self._args)
+        self._advance_kernel(actions, active, restart, *self._args)
 
     def _draw_restarts(self, rngs: Sequence[np.random.Generator], restart: np.ndarray) -> None:
         """The reset draws of the ``restart`` copies: plant factors, then the initial joint error
@@ -240,7 +249,7 @@ class BatchSimulation:
         ``active`` copies and restart the ``restart`` copies (two disjoint (N,) bool masks).
         Results are in :attr:`obs`, :attr:`model`, :attr:`tau`, :attr:`rewards`,
         :attr:`tip_error` and :attr:`ended` (the rows of the other copies keep their values)."""
-        self._advance(actions, rngs, active, restart)
+        self._advance(actions, rngs, np.asarray(active, dtype=bool), np.asarray(restart, dtype=bool))
 
     def tip_ref(self, index: np.ndarray | slice = slice(None)) -> np.ndarray:
         """The reference tip (m) of the copies ``index`` at their current step, (..., 3)."""
