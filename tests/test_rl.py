@@ -34,8 +34,14 @@ TINY_PPO = {"n_timesteps": 128, "n_envs": 4, "n_steps": 16, "batch_size": 32, "n
             "policy_kwargs": {"net_arch": [32, 32]}}
 
 
+def ellipse_task(**kw) -> TrainSettings:
+    """A run on the ellipse, a pure policy unless ``kw`` names a base (the quick task of these tests;
+    the default run trains on drawn paths with a PD + gravity base)."""
+    return TrainSettings(**{"reference": "ellipse", "residual": None, **kw})
+
+
 def short_env(**kw) -> PSP3Env:
-    return PSP3Env(reference=TrainSettings(duration=DURATION).make_reference(), **kw)
+    return PSP3Env(reference=ellipse_task(duration=DURATION).make_reference(), **kw)
 
 
 def episode(ctrl, noise: float = 0.0, seed: int = 0):
@@ -56,7 +62,7 @@ def episode(ctrl, noise: float = 0.0, seed: int = 0):
 @pytest.fixture(scope="module")
 def sac_folder(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("rl") / "sac"
-    summary = train(TrainSettings(algo="sac", duration=DURATION, control_period=0.005, hyperparams=TINY), out, eval_freq=100,
+    summary = train(ellipse_task(algo="sac", duration=DURATION, control_period=0.005, hyperparams=TINY), out, eval_freq=100,
                     eval_episodes=3, checkpoint_freq=150, progress=False)
     assert summary["policy_steps"] == 300
     return out
@@ -65,7 +71,7 @@ def sac_folder(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def recurrent_folder(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("rl") / "recurrent-ppo"
-    train(TrainSettings(algo="recurrent-ppo", duration=DURATION, control_period=0.01,
+    train(ellipse_task(algo="recurrent-ppo", duration=DURATION, control_period=0.01,
                         hyperparams={**TINY_PPO, "policy_kwargs": {"net_arch": [16], "lstm_hidden_size": 8}}),
           out, eval_freq=0, progress=False)
     return out
@@ -74,7 +80,7 @@ def recurrent_folder(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def pd_residual_folder(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("rl") / "res-pd"
-    train(TrainSettings(algo="sac", duration=DURATION, residual="pd", action_scale=50.0,
+    train(ellipse_task(algo="sac", duration=DURATION, residual="pd", action_scale=50.0,
                         hyperparams={**TINY, "n_timesteps": 100}), out, eval_freq=0, progress=False)
     return out
 
@@ -82,7 +88,7 @@ def pd_residual_folder(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def ctc_residual_folder(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("rl") / "res-ctc"
-    train(TrainSettings(algo="td3", duration=DURATION, residual="ctc", noise=0.25,
+    train(ellipse_task(algo="td3", duration=DURATION, residual="ctc", noise=0.25,
                         hyperparams={**TINY, "n_timesteps": 60}), out, eval_freq=0, progress=False)
     return out
 
@@ -123,7 +129,8 @@ def test_force_map_arithmetic(observation):
     ({"noise": True}, "noise must be a real number"),
     ({"reference": "circle"}, "reference must be one of"),
     ({"control_period": 0.0025}, "control_period must be a multiple"),
-    ({"duration": 0.0005}, "duration must be a multiple"),
+    ({"reference": "ellipse", "duration": 0.0005}, "duration must be a multiple"),
+    ({"duration": 1.0}, "duration must be None for reference 'random'"),
     ({"model_error": 0.6}, r"model_error must be a finite number in \[0, 0.5\]"),
     ({"payload": -1.0}, r"payload must be a finite number in \[0, 1000\]"),
     ({"residual": "lqr"}, "residual must be a registered controller name"),
@@ -136,12 +143,14 @@ def test_bad_settings(kwargs, match):
 
 
 def test_settings_round_trip():
-    settings = TrainSettings(algo="td3", noise=0.25, residual="ctc", control_period=0.01, model_error=0.1, payload=0.5,
+    settings = ellipse_task(algo="td3", noise=0.25, residual="ctc", control_period=0.01, model_error=0.1, payload=0.5,
                              hyperparams={"gamma": 0.98})
     assert TrainSettings.from_dict(json.loads(json.dumps(settings.to_dict()))) == settings
-    assert settings.hold == 10 and settings.force_scale == 100.0 and TrainSettings().force_scale == 500.0
-    assert settings.tag == "td3-res-ctc-ellipse-b0.1-p0.5-a0.25-s0" and TrainSettings().tag == "ppo-ellipse-a0-s0"
-    assert TrainSettings(action_scale=200.0).force_scale == 200.0
+    assert settings.hold == 10 and settings.force_scale == 100.0 and ellipse_task().force_scale == 500.0
+    assert settings.tag == "td3-res-ctc-ellipse-b0.1-p0.5-a0.25-s0" and ellipse_task().tag == "ppo-ellipse-a0-s0"
+    # the default: PPO on PD + gravity, a new path from the training distribution every episode
+    assert TrainSettings().tag == "ppo-res-pd-g-random-a0-s0" and TrainSettings().force_scale == 100.0
+    assert ellipse_task(action_scale=200.0).force_scale == 200.0
     with pytest.raises(ValueError, match="unknown settings"):
         TrainSettings.from_dict({"algorithm": "sac"})
 
@@ -205,16 +214,16 @@ def test_sac_automatic_entropy_coefficient_is_accepted():
 def test_build_rejects_what_the_algorithm_rejects():
     with pytest.raises(ValueError, match=r"^hyperparameter policy='Foo' does not build a PPO model "
                                          r"\(ValueError: Policy Foo unknown\)$"):
-        build(TrainSettings(duration=DURATION, hyperparams={**TINY_PPO, "policy": "Foo"}))
+        build(ellipse_task(duration=DURATION, hyperparams={**TINY_PPO, "policy": "Foo"}))
     with pytest.raises(ValueError, match=r"^hyperparameter batch_size=1 does not build a PPO model \(AssertionError: "
                                          r"`batch_size` must be greater than 1"):
-        build(TrainSettings(duration=DURATION, hyperparams={**TINY_PPO, "batch_size": 1}))
+        build(ellipse_task(duration=DURATION, hyperparams={**TINY_PPO, "batch_size": 1}))
     with pytest.raises(ValueError, match="normalize has an argument VecNormalize does not take"):
-        build(TrainSettings(duration=DURATION, hyperparams={**TINY_PPO, "normalize": {"norm_obz": True}}))
+        build(ellipse_task(duration=DURATION, hyperparams={**TINY_PPO, "normalize": {"norm_obz": True}}))
 
 
 def test_build_makes_the_randomised_training_plant():
-    run = build(TrainSettings(duration=DURATION, model_error=0.1, payload=0.5, noise=0.25, initial_error=0.002,
+    run = build(ellipse_task(duration=DURATION, model_error=0.1, payload=0.5, noise=0.25, initial_error=0.002,
                               hyperparams=TINY_PPO))
     sim = run.venv.unwrapped.sim
     assert run.venv.num_envs == 4 and sim.num_envs == 4
@@ -324,7 +333,7 @@ def test_deterministic_actions(sac_folder, observation):
 
 def lockstep_forces(ctrl, seed: int, n: int, noise: float) -> np.ndarray:
     """Forces (T, n, 3) of ``ctrl`` driving the n copies of a vector env (seeds seed + i) in lockstep."""
-    venv = PSP3VectorEnv(n, noise_level=noise, reference=TrainSettings(duration=DURATION).make_reference())
+    venv = PSP3VectorEnv(n, noise_level=noise, reference=ellipse_task(duration=DURATION).make_reference())
     obs, info = venv.reset(seed=seed)
     ctrl.reset()
     forces = []
@@ -396,7 +405,7 @@ def test_residual_adds_the_base_action(pd_residual_folder, observation):
 @pytest.mark.filterwarnings("ignore::UserWarning")  # 50 ms of data reach few of the 16 rules
 def test_residual_on_a_fuzzy_base(tmp_path, observation):
     out = tmp_path / "res-it2"
-    train(TrainSettings(algo="sac", duration=DURATION, noise=0.25, residual="it2-fctc",
+    train(ellipse_task(algo="sac", duration=DURATION, noise=0.25, residual="it2-fctc",
                         hyperparams={**TINY, "n_timesteps": 60}), out, eval_freq=0, progress=False)
     assert (out / "base.npz").is_file()
     ctrl = controllers.make(f"rl:{out}")
@@ -454,7 +463,7 @@ def test_without_stable_baselines3(monkeypatch, sac_folder, tmp_path):
         controllers.make(f"rl:{sac_folder}")
     assert INSTALL_HINT in str(exc.value)
     with pytest.raises(ImportError, match="rl' extra"):
-        train(TrainSettings(algo="sac", duration=DURATION, hyperparams=TINY), tmp_path / "x", progress=False)
+        train(ellipse_task(algo="sac", duration=DURATION, hyperparams=TINY), tmp_path / "x", progress=False)
 
 
 def test_no_rl_imports_outside_controllers_rl():
@@ -499,7 +508,7 @@ assert not heavy, heavy
 def test_cli_bad_arguments(argv, message, capsys, tmp_path):
     out = tmp_path / "run"
     with pytest.raises(SystemExit) as exc:
-        main([*argv, "--duration", str(DURATION), "--out", str(out)])
+        main(["--reference", "ellipse", "--duration", str(DURATION), *argv, "--out", str(out)])
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
@@ -519,7 +528,8 @@ def test_cli_version(capsys):
 
 
 def cli_ppo(out: Path, *extra: str) -> list[str]:
-    return ["--duration", str(DURATION), "--control-period", "0.01", "--timesteps", "64", "--n-envs", "2",
+    return ["--reference", "ellipse", "--residual", "none",
+            "--duration", str(DURATION), "--control-period", "0.01", "--timesteps", "64", "--n-envs", "2",
             "--hyperparams", "n_steps=16", "batch_size=16", "n_epochs=1", "--eval-freq", "32", "--eval-episodes", "2",
             "--no-progress", "--out", str(out), *extra]
 
@@ -566,7 +576,7 @@ def test_cli_refuses_to_overwrite_without_force(tmp_path, capsys):
 def test_sb3_contrib_off_policy_algorithms_train_and_load(algo, tmp_path, observation):
     out = tmp_path / algo
     tiny = {**TINY, "n_timesteps": 80, "policy_kwargs": {"net_arch": [16, 16]}}
-    summary = train(TrainSettings(algo=algo, duration=DURATION, hyperparams=tiny), out, eval_freq=40, eval_episodes=2,
+    summary = train(ellipse_task(algo=algo, duration=DURATION, hyperparams=tiny), out, eval_freq=40, eval_episodes=2,
                     progress=False)
     assert summary["policy_steps"] == 80 and summary["algo"] == algo
     ctrl = controllers.make(f"rl:{out}")
@@ -594,7 +604,7 @@ def test_recurrent_policy_state_is_carried_within_an_episode(recurrent_folder):
 
 def test_td3_trains(tmp_path, observation):
     out = tmp_path / "td3"
-    train(TrainSettings(algo="td3", duration=DURATION, hyperparams={**TINY, "n_timesteps": 80}), out, eval_freq=0,
+    train(ellipse_task(algo="td3", duration=DURATION, hyperparams={**TINY, "n_timesteps": 80}), out, eval_freq=0,
           progress=False)
     a, _ = controllers.make(f"rl:{out}").predict(observation)
     b, _ = controllers.make(f"rl:{out}").predict(observation)
@@ -606,7 +616,7 @@ def test_td3_trains(tmp_path, observation):
 @pytest.fixture(scope="module")
 def ppo_folder(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("rl") / "ppo"
-    train(TrainSettings(duration=DURATION, control_period=0.01, hyperparams=TINY_PPO), out, eval_freq=0, progress=False)
+    train(ellipse_task(duration=DURATION, control_period=0.01, hyperparams=TINY_PPO), out, eval_freq=0, progress=False)
     return out
 
 
@@ -631,7 +641,7 @@ def test_cli_force_with_a_bad_hyperparameter_keeps_the_earlier_model(tmp_path, c
 
 def test_a_failed_training_keeps_the_earlier_model(tmp_path, monkeypatch):
     out = tmp_path / "ppo"
-    settings = TrainSettings(duration=DURATION, control_period=0.01, hyperparams=TINY_PPO)
+    settings = ellipse_task(duration=DURATION, control_period=0.01, hyperparams=TINY_PPO)
     train(settings, out, eval_freq=0, progress=False)
     before = folder_bytes(out)
 
@@ -648,11 +658,11 @@ def test_a_failed_training_keeps_the_earlier_model(tmp_path, monkeypatch):
 
 def test_force_replaces_the_run_on_success_and_keeps_other_files(tmp_path):
     out = tmp_path / "ppo"
-    settings = TrainSettings(duration=DURATION, control_period=0.01, hyperparams=TINY_PPO)
+    settings = ellipse_task(duration=DURATION, control_period=0.01, hyperparams=TINY_PPO)
     train(settings, out, eval_freq=16, eval_episodes=1, checkpoint_freq=32, progress=False)
     (out / "notes.txt").write_text("mine")
     first = (out / "model.zip").read_bytes()
-    train(TrainSettings(duration=DURATION, control_period=0.01, seed=1, hyperparams=TINY_PPO), out, force=True,
+    train(ellipse_task(duration=DURATION, control_period=0.01, seed=1, hyperparams=TINY_PPO), out, force=True,
           eval_freq=0, progress=False)
     assert (out / "model.zip").read_bytes() != first
     assert not (out / "checkpoints").exists() and not (out / "best").exists()  # the earlier run's files are gone
@@ -696,12 +706,12 @@ def test_cli_read_only_output_folder_exits_2_before_any_work(tmp_path, capsys, m
 
 def test_build_error_names_the_policy_kwargs_key():
     with pytest.raises(ValueError) as exc:
-        build(TrainSettings(duration=DURATION, hyperparams={**TINY_PPO, "policy_kwargs": {"net_arch": "x"}}))
+        build(ellipse_task(duration=DURATION, hyperparams={**TINY_PPO, "policy_kwargs": {"net_arch": "x"}}))
     message = str(exc.value)
     assert message.startswith("hyperparameter policy_kwargs['net_arch']='x' does not build a PPO model (TypeError: ")
     assert "learning_rate" not in message  # not the whole set
     with pytest.raises(ValueError, match=r"^hyperparameter policy_kwargs\['activation_fn'\]='relu' does not build"):
-        build(TrainSettings(duration=DURATION, hyperparams={**TINY_PPO, "policy_kwargs": {"net_arch": [8],
+        build(ellipse_task(duration=DURATION, hyperparams={**TINY_PPO, "policy_kwargs": {"net_arch": [8],
                                                                                             "activation_fn": "relu"}}))
 
 
@@ -709,7 +719,7 @@ def monitored_env(duration: float):
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    reference = TrainSettings(duration=duration).make_reference()
+    reference = ellipse_task(duration=duration).make_reference()
     return DummyVecEnv([lambda: Monitor(PSP3Env(reference=reference))])
 
 
@@ -728,7 +738,7 @@ def test_evaluate_policy_on_identical_episodes_gives_identical_returns(folder, r
 
 
 def episode_return(ctrl, duration: float) -> float:
-    env = PSP3Env(reference=TrainSettings(duration=duration).make_reference())
+    env = PSP3Env(reference=ellipse_task(duration=duration).make_reference())
     obs, info = env.reset(seed=0)
     total, done = 0.0, False
     while not done:
@@ -743,7 +753,7 @@ def episode_return(ctrl, duration: float) -> float:
 def test_episode_start_restarts_only_the_flagged_rows(folder, request):
     """Row 1 restarts at call 23 (mid-hold): from there it gets the forces of a fresh episode, row 0 is unaffected."""
     path = request.getfixturevalue(folder)
-    env = PSP3Env(reference=TrainSettings(duration=DURATION).make_reference())
+    env = PSP3Env(reference=ellipse_task(duration=DURATION).make_reference())
     observations = []
     obs, _ = env.reset(seed=0)
     for _ in range(40):
@@ -771,7 +781,7 @@ def test_tensorboard_logs_hold_sb3_scalars_and_the_learning_curve(tmp_path, caps
     out, logs = tmp_path / "ppo", tmp_path / "tb"
     assert main(cli_ppo(out, "--tensorboard", str(logs))) == 0
     runs = [p for p in logs.iterdir() if p.is_dir()]
-    assert [p.name for p in runs] == [f"{TrainSettings(duration=DURATION).tag}_1"]  # SB3's run folder: tag_N
+    assert [p.name for p in runs] == [f"{ellipse_task(duration=DURATION).tag}_1"]  # SB3's run folder: tag_N
     events = event_accumulator.EventAccumulator(str(runs[0]))
     events.Reload()
     scalars = events.Tags()["scalars"]
@@ -786,10 +796,55 @@ def test_tensorboard_logs_hold_sb3_scalars_and_the_learning_curve(tmp_path, caps
 
 
 def test_max_time_stops_learning_at_the_first_step_past_the_budget(tmp_path, capsys):
-    summary = train(TrainSettings(duration=DURATION, control_period=0.01, hyperparams=TINY_PPO), tmp_path / "ppo",
+    summary = train(ellipse_task(duration=DURATION, control_period=0.01, hyperparams=TINY_PPO), tmp_path / "ppo",
                     eval_freq=0, progress=False, max_time=1e-9)
     assert summary["policy_steps"] == TINY_PPO["n_envs"]  # one step of the 4 copies, then the budget is spent
     assert controllers.make(f"rl:{tmp_path / 'ppo'}").agent.record["num_timesteps"] == 4
     with pytest.raises(SystemExit) as exc:
         main(cli_ppo(tmp_path / "x", "--max-time", "-1"))
     assert exc.value.code == 2 and "--max-time must be a finite number of seconds > 0, got -1.0" in capsys.readouterr().err
+
+
+# --- issue 22: the default run, and its learning curve on held-out paths ---------------------
+
+def test_evaluation_references_default_to_held_out_paths_for_the_training_distribution():
+    from controllers.rl.train import HELD_OUT_CURVE, evaluation_references
+
+    assert evaluation_references(TrainSettings()) == HELD_OUT_CURVE
+    families = {family for family, path in psp3_gym.tasks.held_out_set() if path.name in HELD_OUT_CURVE}
+    assert families == {family for family, _ in psp3_gym.tasks.held_out_set()}  # one path of every family
+    assert evaluation_references(ellipse_task()) == ("ellipse",)
+    assert evaluation_references(ellipse_task(), ["figure-eight"]) == ("figure-eight",)
+    for names, message in (([], "at least one path"), (["random"], "must name fixed paths"),
+                           (["circle"], "reference must be one of")):
+        with pytest.raises(ValueError, match=message):
+            evaluation_references(TrainSettings(), names)
+
+
+def test_a_curve_on_other_paths_is_their_evaluation_and_keeps_no_best(tmp_path):
+    from controllers.rl.evaluation import concatenate, run_episodes
+    from controllers.rl.train import EVAL_SEED_OFFSET
+
+    out, paths = tmp_path / "ppo", ("figure-eight", "test-small-0")
+    summary = train(ellipse_task(duration=DURATION, control_period=0.01, hyperparams=TINY_PPO), out, eval_freq=64,
+                    eval_episodes=2, eval_references=paths, progress=False)
+    assert summary["eval_references"] == list(paths) and not (out / "best").exists()
+    with open(out / "learning_curve.csv") as fh:
+        final = list(csv.DictReader(fh))[-1]
+    assert int(final["episodes"]) == 4
+    # the last row (after the last update) is the saved policy's evaluation on those paths, whole
+    ctrl = controllers.make(f"rl:{out}")
+    seeds = [EVAL_SEED_OFFSET + i for i in range(2)]
+    episodes = concatenate([run_episodes(ctrl, TrainSettings(reference=p).make_simulation(2), seeds) for p in paths])
+    assert float(final["mean_tip_error_mm"]) == pytest.approx(float(np.mean(episodes.mean_tip_error_mm)), rel=1e-12)
+    assert float(final["steps_mean"]) == np.mean(episodes.steps) > DURATION / 1e-3  # not cut to the training length
+
+
+def test_cli_residual_none_is_a_pure_policy_and_bad_evaluation_paths_exit_2(tmp_path, capsys):
+    out = tmp_path / "ppo"
+    assert main(cli_ppo(out, "--eval-freq", "0")) == 0
+    assert json.loads((out / "settings.json").read_text())["settings"]["residual"] is None
+    with pytest.raises(SystemExit) as exc:
+        main(cli_ppo(tmp_path / "x", "--eval-references", "ellipse,circle"))
+    assert exc.value.code == 2 and "reference must be one of" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

@@ -59,7 +59,7 @@ class SingleTask(gym.Wrapper):
 
 
 def settings(**kw) -> TrainSettings:
-    return TrainSettings(**{"duration": 0.15, "control_period": 0.003, **kw})
+    return TrainSettings(**{"reference": "ellipse", "residual": None, "duration": 0.15, "control_period": 0.003, **kw})
 
 
 def single_stack(s: TrainSettings, n: int, base) -> DummyVecEnv:

@@ -36,7 +36,8 @@ from controllers.rl.tune import (
 )
 
 DURATION = 0.05
-TASK = ["--duration", str(DURATION), "--control-period", "0.01", "--timesteps", "64", "--n-envs", "2",
+TASK = ["--reference", "ellipse", "--residual", "none",
+        "--duration", str(DURATION), "--control-period", "0.01", "--timesteps", "64", "--n-envs", "2",
         "--hyperparams", "n_steps=16", "batch_size=16", "policy_kwargs={'net_arch': [8]}"]
 SPACE = {"ppo": {"learning_rate": {"type": "float", "low": 1.0e-4, "high": 1.0e-2, "log": True},
                  "n_epochs": {"type": "int", "low": 1, "high": 3},
@@ -105,7 +106,7 @@ def test_evaluation_references_exclude_the_training_one():
     assert TuneSettings().references(TrainSettings()) == ("figure-eight", "test-large-0", "test-fast-0")
     assert TuneSettings().references(TrainSettings(reference="figure-eight")) == ("test-large-0", "test-fast-0")
     with pytest.raises(ValueError, match="eval_references must be paths other than the training reference 'ellipse'"):
-        TuneSettings(eval_references=("ellipse", "figure-eight")).references(TrainSettings())
+        TuneSettings(eval_references=("ellipse", "figure-eight")).references(TrainSettings(reference="ellipse"))
     with pytest.raises(ValueError, match="reference must be one of"):
         TuneSettings(eval_references=("circle",)).references(TrainSettings())
 
@@ -144,7 +145,8 @@ def test_study_outputs_and_the_best_hyperparameters_file(tmp_path, capsys):
     # the sampled entry replaces net_arch inside the --hyperparams mapping (which has no log_std_init)
     assert hyperparams.kwargs["policy_kwargs"] == {"net_arch": json.loads(best.params["policy_kwargs.net_arch"])}
     assert hyperparams.n_timesteps == 64 and hyperparams.kwargs["n_steps"] == 16
-    build(TrainSettings(duration=DURATION, control_period=0.01, hyperparams_file=str(out / "best_hyperparams.yml")))
+    build(TrainSettings(reference="ellipse", residual=None, duration=DURATION, control_period=0.01,
+                        hyperparams_file=str(out / "best_hyperparams.yml")))
     # the best trial's model folder, evaluated again, gives the study's value
     ctrl = controllers.make(f"rl:{out / 'trials' / f'trial_{best.number}'}")
     settings = ctrl.agent.settings

@@ -24,6 +24,12 @@ class Episodes:
     terminated: np.ndarray
 
 
+def concatenate(parts: Sequence[Episodes]) -> Episodes:
+    """The episodes of ``parts`` (one :class:`Episodes` per path, say) as one."""
+    return Episodes(*(np.concatenate([getattr(part, name) for part in parts])
+                      for name in ("sae", "mean_tip_error_mm", "steps", "terminated")))
+
+
 def run_episodes(controller: Controller, sim: BatchSimulation, seeds: Sequence[int]) -> Episodes:
     """Drive the copies of ``sim`` with ``controller`` from a reset (copy ``i`` seeded
     ``seeds[i]``, as a ``PSP3Env`` reset with that seed) until every episode ended.

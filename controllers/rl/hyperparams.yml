@@ -43,8 +43,9 @@ td3:
   policy_kwargs: {net_arch: [400, 300]}
 
 ppo:
-  # the default psp3-train run: 4-5 minutes alone on 2 cores, 8-11 minutes beside two others (docs/rl.md, "Measured")
-  n_timesteps: 4000000
+  # the default psp3-train run (PD + gravity base, drawn paths): 3 M policy steps, about 12 minutes
+  # on 2 cores at load 1-1.5 (docs/rl.md, "Generalisation")
+  n_timesteps: 3000000
   n_envs: 128
   normalize: {norm_obs: true, norm_reward: true}
   policy: MlpPolicy

@@ -41,6 +41,11 @@ FORCE_LIMIT = 500.0
 RESIDUAL_SCALE = 100.0
 """Default force of a unit learned action on top of a base controller, N."""
 
+DEFAULT_RESIDUAL = "pd-g"
+"""The default base of ``psp3-train``: PD + gravity (the nominal model's noisy ``G`` only). On the
+training distribution a pure PPO policy did not track the held-out paths in 15 minutes (20-72 mm);
+the residual on PD + gravity did (0.06-0.41 mm per family; ``docs/rl.md``, "Generalisation")."""
+
 
 def training_path(name: str) -> HarmonicReference | PathDistribution:
     """The path ``name`` names: ``"random"`` the training distribution (a new path per episode),
@@ -58,15 +63,16 @@ class TrainSettings:
         algo: one of :data:`ALGORITHMS`.
         noise: Eq. 17 alpha of the training env's model noise (and of a fuzzy base's
             training data), in [0, 1]. A policy without a model-based base never sees the model.
-        reference: reference name (``"ellipse"``, ``"figure-eight"``, ``"random-SEED"``), or ``"random"``:
-            the training distribution, a new path drawn at every episode (:data:`psp3_gym.tasks.TRAINING`).
+        reference: reference name (``"ellipse"``, ``"figure-eight"``, ``"random-SEED"``), or ``"random"``
+            (the default): the training distribution, a new path drawn at every episode (:data:`psp3_gym.tasks.TRAINING`).
         duration: reference length in s (None: the reference's own, 4 s); a multiple of 1 ms.
         initial_error: largest initial joint displacement of a training episode, m, in [0, 0.02].
         model_error: domain randomisation: every training episode draws its plant's masses
             and inertias as nominal x (1 + beta r), r ~ U[-1, 1], with this beta in [0, 0.5].
         payload: a point mass at the training plant's tool tip, unknown to the model, kg, in [0, 1000].
         control_period: the policy's control period, s: a multiple of the env's 1 ms, in [1 ms, 100 ms].
-        residual: registry name of the base controller of residual learning, or None.
+        residual: registry name of the base controller of residual learning (default
+            :data:`DEFAULT_RESIDUAL`), or None for a pure policy.
         action_scale: force of a unit learned action, N, in (0, 500] (None: the force limit,
             500 N, without a base; :data:`RESIDUAL_SCALE` with one).
         termination_penalty: on leaving the workspace, reward subtracted per remaining
@@ -82,13 +88,13 @@ class TrainSettings:
 
     algo: str = "ppo"
     noise: float = 0.0
-    reference: str = "ellipse"
+    reference: str = DISTRIBUTION_NAME
     duration: float | None = None
     initial_error: float = 0.0
     model_error: float = 0.0
     payload: float = 0.0
     control_period: float = 0.01
-    residual: str | None = None
+    residual: str | None = DEFAULT_RESIDUAL
     action_scale: float | None = None
     termination_penalty: float = 100.0
     seed: int = 0

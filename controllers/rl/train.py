@@ -3,7 +3,8 @@
 
 Example::
 
-    psp3-train --out results/rl/ppo                       # the default: a pure PPO policy
+    psp3-train --out results/rl/ppo                       # the default: PPO on PD + gravity, drawn paths
+    psp3-train --residual none --reference ellipse        # a pure policy on one path
     psp3-train --algo sac --residual pd --out results/rl/sac-res-pd
     psp3-train --model-error 0.1 --payload 0.5 --hyperparams learning_rate=1.0e-4
 
@@ -11,14 +12,16 @@ The training envs are ``n_envs`` copies of the task in one
 :class:`~controllers.rl.vec_env.TrackingVecEnv`. The output folder is a model folder
 (:mod:`controllers.rl.storage`) that ``controllers.make("rl:FOLDER")`` loads, plus
 ``training.json`` (steps, wall time, throughput, machine load), ``learning_curve.csv`` and
-``learning_curve.png`` (periodic evaluations), ``best/`` (the model folder of the best
-evaluation) and ``checkpoints/step_N/`` (model folders).
+``learning_curve.png`` (periodic evaluations: on held-out test paths for a run on the training
+distribution), ``best/`` (the model folder of the best evaluation, when the evaluations are on
+the training task) and ``checkpoints/step_N/`` (model folders).
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import os
 import shutil
@@ -39,12 +42,17 @@ from controllers.rl import require_sb3
 from controllers.rl.hyperparams import Hyperparams, parse_overrides, read_file, resolve
 from controllers.rl.settings import ALGORITHMS, ON_POLICY, TrainSettings, algorithm_class, make_base, make_vec_env
 from psp3_gym.realism import PRESETS
+from psp3_gym.references import DISTRIBUTION_NAME
 
 EVAL_SEED_OFFSET = 10_000
 """Evaluation episode ``i`` is seeded ``seed + EVAL_SEED_OFFSET + i``."""
 
 EVALUATIONS = 20
 """Evaluations of a run when ``eval_freq`` is not given (plus one at the start)."""
+
+HELD_OUT_CURVE = ("ellipse", "figure-eight", "test-small-0", "test-large-0", "test-fast-0", "test-low-0", "test-high-0")
+"""The evaluation paths of a run on the training distribution: one held-out test path per family
+(:func:`psp3_gym.tasks.held_out_set`), so that its learning curve is on paths it never trains on."""
 
 OUTPUTS = ("model.zip", "vecnormalize.pkl", "base.npz", "settings.json", "training.json", "learning_curve.csv",
            "learning_curve.png", "best", "checkpoints")
@@ -186,16 +194,32 @@ def _rejected(algo: str, label: str, kwargs: dict[str, Any], make, exc: Exceptio
     return f"the hyperparameters do not build a {label} model ({reason})"
 
 
+def evaluation_references(settings: TrainSettings, names: Sequence[str] | None = None) -> tuple[str, ...]:
+    """The evaluation paths of a run: ``names``, or by default the training reference itself, or
+    :data:`HELD_OUT_CURVE` for a run on the training distribution. ValueError for an unknown
+    name, none, or the distribution itself."""
+    if names is None:
+        names = HELD_OUT_CURVE if settings.reference == DISTRIBUTION_NAME else (settings.reference,)
+    names = tuple(names)
+    if not names:
+        raise ValueError("eval_references must name at least one path")
+    for name in names:
+        if name == DISTRIBUTION_NAME:
+            raise ValueError("eval_references must name fixed paths (a curve on random draws is not comparable)")
+        TrainSettings(reference=name)  # ValueError naming an unknown path
+    return names
+
+
 def learn(run: Run, out: str | Path, *, eval_freq: int | None = None, eval_episodes: int = 5,
-          checkpoint_freq: int = 0, progress: bool = True, threads: int = 1,
-          max_time: float | None = None) -> dict[str, Any]:
+          eval_references: Sequence[str] | None = None, checkpoint_freq: int = 0, progress: bool = True,
+          threads: int = 1, max_time: float | None = None) -> dict[str, Any]:
     """Train ``run`` and write its model folder, curve and summary to ``out`` (see :func:`train`)."""
     import torch
 
     from controllers.rl.agent import RLController
     from controllers.rl.callbacks import Evaluation, ProgressBar, SaveFolder, WallClockLimit
     from controllers.rl.curves import plot, write_csv
-    from controllers.rl.evaluation import run_episodes
+    from controllers.rl.evaluation import concatenate, run_episodes
     from controllers.rl.storage import SavedAgent, save_agent
 
     torch.set_num_threads(threads)
@@ -214,11 +238,15 @@ def learn(run: Run, out: str | Path, *, eval_freq: int | None = None, eval_episo
         eval_freq = max(hyperparams.n_timesteps // EVALUATIONS, 1)
     if eval_freq > 0:
         policy = RLController(SavedAgent(out, model, model.get_vec_normalize_env(), settings, run.base, {}))
-        sim = settings.make_simulation(eval_episodes)
+        references = evaluation_references(settings, eval_references)
+        held_out = references != (settings.reference,)
+        sims = [dataclasses.replace(settings, reference=name, duration=None if held_out else settings.duration)
+                .make_simulation(eval_episodes) for name in references]
         seeds = [settings.seed + EVAL_SEED_OFFSET + i for i in range(eval_episodes)]
-        evaluation = Evaluation(lambda: run_episodes(policy, sim, seeds), eval_freq, hyperparams.n_timesteps,
-                                lambda: training_env.env_steps,
-                                on_row=lambda rows: write_csv(out, rows), on_best=lambda: save(out / "best"))
+        evaluation = Evaluation(lambda: concatenate([run_episodes(policy, sim, seeds) for sim in sims]), eval_freq,
+                                hyperparams.n_timesteps, lambda: training_env.env_steps,
+                                on_row=lambda rows: write_csv(out, rows),
+                                on_best=(lambda: None) if held_out else (lambda: save(out / "best")))
         callbacks.append(evaluation)
     if max_time is not None:
         callbacks.append(WallClockLimit(max_time))
@@ -240,8 +268,10 @@ def learn(run: Run, out: str | Path, *, eval_freq: int | None = None, eval_episo
                "policy_steps_per_s": model.num_timesteps / train_time,
                "load_average": list(os.getloadavg()), "cpu_count": os.cpu_count(), "threads": threads}
     if evaluation is not None:
-        plot(out, evaluation.rows, f"{settings.tag}: {eval_episodes} evaluation episodes "
+        where = f"held-out paths {', '.join(references)}" if held_out else f"the training path {references[0]}"
+        plot(out, evaluation.rows, f"{settings.tag}: {eval_episodes} episodes on {where} "
                                    f"(seeds {seeds[0]}-{seeds[-1]})")
+        summary["eval_references"] = list(references)
         summary["final_evaluation"] = evaluation.rows[-1]
         summary["best_evaluation"] = min(evaluation.rows, key=lambda r: (r["crashed"], r["sae_m"]))
     (out / "training.json").write_text(json.dumps(summary, indent=2))
@@ -249,8 +279,9 @@ def learn(run: Run, out: str | Path, *, eval_freq: int | None = None, eval_episo
 
 
 def train(settings: TrainSettings, out: str | Path, *, force: bool = False, eval_freq: int | None = None,
-          eval_episodes: int = 5, checkpoint_freq: int = 0, progress: bool = True, verbose: int = 0,
-          threads: int = 1, tensorboard: str | Path | None = None, max_time: float | None = None) -> dict[str, Any]:
+          eval_episodes: int = 5, eval_references: Sequence[str] | None = None, checkpoint_freq: int = 0,
+          progress: bool = True, verbose: int = 0, threads: int = 1, tensorboard: str | Path | None = None,
+          max_time: float | None = None) -> dict[str, Any]:
     """Train a policy as ``settings`` say and write its model folder to ``out``.
 
     The run writes into a hidden folder beside ``out`` (``.NAME.training-XXXX``) and moves its
@@ -263,10 +294,14 @@ def train(settings: TrainSettings, out: str | Path, *, force: bool = False, eval
             PermissionError if it cannot be written (checked before any work).
         force: replace the files of an earlier run in ``out`` (:data:`OUTPUTS`; others stay), on success.
         eval_freq: policy steps between evaluations of the deterministic policy on
-            ``eval_episodes`` episodes of the training task, run in lockstep at the env's
+            ``eval_episodes`` episodes of each evaluation path, run in lockstep at the env's
             1 ms (seeds ``seed + 10000 + i``); also one at the start and one at the end.
-            They make the learning curve and ``best/``. None: a 20th of the run; 0: none.
-        eval_episodes: episodes per evaluation, >= 1.
+            They make the learning curve and, on the training path, ``best/``. None: a 20th
+            of the run; 0: none.
+        eval_episodes: episodes per evaluation path, >= 1.
+        eval_references: the evaluation paths (:func:`evaluation_references`; default the
+            training path, or one held-out test path per family for the training distribution,
+            where no ``best/`` is kept: it would be chosen on test paths).
         checkpoint_freq: policy steps between checkpoints ``out/checkpoints/step_N``; 0 disables them.
         progress: show a progress bar.
         verbose: Stable-Baselines3 verbosity (0, 1 or 2).
@@ -285,10 +320,11 @@ def train(settings: TrainSettings, out: str | Path, *, force: bool = False, eval
         training env), ``env_share``, ``env_steps_per_s`` and ``policy_steps_per_s`` (over
         ``train_time_s``), ``load_average`` (1, 5, 15 min, at the end), the final and best evaluations.
     """
+    evaluation_references(settings, eval_references)
     out = prepare_folder(out, force)
     run = build(settings, verbose=verbose, tensorboard=tensorboard)
-    return _learn_into(run, out, eval_freq=eval_freq, eval_episodes=eval_episodes, checkpoint_freq=checkpoint_freq,
-                       progress=progress, threads=threads, max_time=max_time)
+    return _learn_into(run, out, eval_freq=eval_freq, eval_episodes=eval_episodes, eval_references=eval_references,
+                       checkpoint_freq=checkpoint_freq, progress=progress, threads=threads, max_time=max_time)
 
 
 def _learn_into(run: Run, out: Path, **options) -> dict[str, Any]:
@@ -329,8 +365,10 @@ def add_task_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default: %(default)s, the ideal robot)")
     parser.add_argument("--control-period", type=float, default=d.control_period,
                         help="policy control period in s, a multiple of the env's 1 ms (default: %(default)s)")
-    parser.add_argument("--residual", choices=[n for n in available() if not n.endswith(":PATH")], default=None,
-                        help="learn a correction on top of this zoo controller (default: none)")
+    parser.add_argument("--residual", choices=["none", *(n for n in available() if not n.endswith(":PATH"))],
+                        default=d.residual,
+                        help="learn a correction on top of this zoo controller, or none: a pure policy "
+                             "(default: %(default)s)")
     parser.add_argument("--action-scale", type=float, default=None,
                         help="force of a unit learned action, N (default: the 500 N force limit, "
                              "or 100 N in residual mode)")
@@ -355,7 +393,8 @@ def task_settings(args: argparse.Namespace) -> TrainSettings:
             overrides[key] = value
     return TrainSettings(algo=args.algo, noise=args.noise, reference=args.reference, duration=args.duration,
                          initial_error=args.initial_error, model_error=args.model_error, payload=args.payload,
-                         control_period=args.control_period, residual=args.residual, action_scale=args.action_scale,
+                         control_period=args.control_period, residual=None if args.residual == "none" else args.residual,
+                         action_scale=args.action_scale,
                          termination_penalty=args.termination_penalty, seed=args.seed, hyperparams=overrides,
                          hyperparams_file=args.hyperparams_file, realism=args.realism)
 
@@ -379,7 +418,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help="stop learning after S seconds of wall time (default: no limit)")
     parser.add_argument("--eval-freq", type=int, default=None,
                         help="policy steps between evaluations, 0 for none (default: a 20th of the run)")
-    parser.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation (default: %(default)s)")
+    parser.add_argument("--eval-episodes", type=int, default=5,
+                        help="episodes per evaluation path (default: %(default)s)")
+    parser.add_argument("--eval-references", default=None, metavar="NAMES",
+                        help="comma-separated evaluation paths (default: the training path, or for --reference random "
+                             f"one held-out test path per family: {','.join(HELD_OUT_CURVE)})")
     parser.add_argument("--checkpoint-freq", type=int, default=0,
                         help="policy steps between checkpoints, 0 for none (default: %(default)s)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
@@ -408,6 +451,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--max-time must be a finite number of seconds > 0, got {args.max_time}")
     try:
         settings = task_settings(args)
+        references = None if args.eval_references is None else args.eval_references.split(",")
+        evaluation_references(settings, references)
     except ValueError as exc:
         parser.error(f"{exc}")
     out = Path(args.out) if args.out else Path("results") / "rl" / settings.tag
@@ -421,8 +466,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, OSError) as exc:  # FileNotFoundError, FileExistsError, NotADirectoryError, PermissionError
         parser.error(f"{exc}")
     summary = _learn_into(run, out, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
-                          checkpoint_freq=args.checkpoint_freq, progress=not args.no_progress, threads=args.threads,
-                          max_time=args.max_time)
+                          eval_references=references, checkpoint_freq=args.checkpoint_freq,
+                          progress=not args.no_progress, threads=args.threads, max_time=args.max_time)
     print(f"model folder: {out}  (evaluate with controllers.make('rl:{out}'))")
     load = ", ".join(f"{x:.2f}" for x in summary["load_average"])
     print(f"{summary['policy_steps']} policy steps, {summary['env_steps']} env steps in {summary['wall_time_s']:.1f} s "

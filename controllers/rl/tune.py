@@ -274,7 +274,7 @@ def objective(trial, task: TrainSettings, tune: TuneSettings, out: Path, threads
 
     from controllers.rl.agent import RLController
     from controllers.rl.callbacks import Evaluation
-    from controllers.rl.evaluation import run_episodes
+    from controllers.rl.evaluation import concatenate, run_episodes
     from controllers.rl.storage import SavedAgent, save_agent
     from controllers.rl.train import EVAL_SEED_OFFSET, build
 
@@ -296,8 +296,7 @@ def objective(trial, task: TrainSettings, tune: TuneSettings, out: Path, threads
             errors = [crash_scored_error_mm(e, sim.max_steps, settings.termination_penalty)
                       for e, sim in zip(per_path, sims, strict=True)]
             scores.append(float(np.mean(np.concatenate(errors))))
-            return type(per_path[0])(*(np.concatenate([getattr(e, f.name) for e in per_path])
-                                       for f in dataclasses.fields(per_path[0])))
+            return concatenate(per_path)
 
         def report(rows):
             value, steps = scores[-1], rows[-1]["policy_steps"]
