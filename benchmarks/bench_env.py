@@ -9,8 +9,9 @@
   ``realism="harsh"`` (every kind of effect on: friction with Stribeck and a per-episode
   spread, noise, quantisation, filtered velocity, both delays, lag, force noise, a periodic
   tip force) against all off (goal: >= 0.8 x);
-- paths: a reset with a path drawn from a distribution (a new joint trajectory) against a
-  reset on a fixed path, and the vector env at N = 1024 stepping per-copy paths against one
+- paths: a reset with a path drawn from a distribution (a new joint trajectory: ``random_smooth``
+  with the batch solver, and :data:`psp3_gym.tasks.TRAINING`, validity check and sequential
+  solver included) against a reset on a fixed path, and the vector env at N = 1024 stepping per-copy paths against one
   shared path;
 - one ``robot.dynamics`` call.
 
@@ -34,6 +35,7 @@ import numpy as np
 import controllers
 import psp3_gym
 from psp3_gym import _task
+from psp3_gym.tasks import TRAINING
 
 BASELINE = json.loads((Path(__file__).with_name("baseline.json")).read_text())
 
@@ -170,9 +172,11 @@ def main() -> None:
     vec_harsh = vector_env_rate(1024, args.repeats, realism="harsh")
     print(f"vector env N= 1024, realism='harsh': {vec_harsh:11,.0f} env-steps/s = {vec_harsh / rates[1024]:.2f} "
           f"x all off (goal >= 0.80)")
-    fixed, pooled, drawn = (reset_us(r, args.repeats) for r in ("random-3", _Pool(), _Paths()))
+    fixed, pooled, drawn, training = (reset_us(r, args.repeats) for r in ("random-3", _Pool(), _Paths(), TRAINING))
     print(f"reset, fixed path: {fixed:8.0f} us;  drawn from a pool: {pooled:8.0f} us = {pooled / fixed:.1f} x;  "
-          f"drawn and built (random_smooth + joint trajectory): {drawn:8.0f} us = {drawn / fixed:.1f} x")
+          f"drawn and built (random_smooth + batch joint trajectory): {drawn:8.0f} us = {drawn / fixed:.1f} x;  "
+          f"drawn from TRAINING (validity check + sequential joint trajectory): {training:8.0f} us = "
+          f"{training / fixed:.1f} x")
     per_copy = vector_env_rate(1024, args.repeats, reference=_Pool())
     print(f"vector env N= 1024, per-copy paths: {per_copy:11,.0f} env-steps/s = {per_copy / rates[1024]:.2f} "
           f"x one shared path")

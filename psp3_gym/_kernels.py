@@ -727,6 +727,73 @@ def batch_jacobian_rate(Q, DQ, geometry):
 
 
 @njit(**JIT)
+def _transpose(cols):
+    """The row-stored form of a column-stored 3x3 matrix (and back)."""
+    return ((cols[0][0], cols[1][0], cols[2][0]), (cols[0][1], cols[1][1], cols[2][1]),
+            (cols[0][2], cols[1][2], cols[2][2]))
+
+
+@njit(**JIT)
+def _extrapolate(Q, k, start):
+    """Starting guess of Newton at sample ``k``: the quadratic extrapolation of the three previous
+    solutions, the previous one, or ``start`` for the first."""
+    if k >= 3:
+        return (3.0 * (Q[k - 1, 0] - Q[k - 2, 0]) + Q[k - 3, 0], 3.0 * (Q[k - 1, 1] - Q[k - 2, 1]) + Q[k - 3, 1],
+                3.0 * (Q[k - 1, 2] - Q[k - 2, 2]) + Q[k - 3, 2])
+    return vec(Q[k - 1]) if k >= 1 else start
+
+
+@njit(**JIT)
+def batch_joint_path(TIP, TIPD, TIPDD, geometry, tol, max_iter):
+    """Joint path of a densely sampled tip path: ``Q`` (m), ``DQ`` (m/s), ``DDQ`` (m/s^2), each
+    (N, 3), and the remaining tip error (N,) m (NaN where Newton broke down).
+
+    ``Q`` by Newton's method on the tip position from :func:`_extrapolate` (the first sample
+    from a level star), until every coordinate is within ``tol`` (m), then one more step (to
+    machine precision), at most ``max_iter`` steps; then ``DQ = J_tip^-1 TIPD`` and
+    ``DDQ = J_tip^-1 (TIPDD - Jd_tip DQ)``, with ``Jd_tip`` the rate of the tip Jacobian.
+    """
+    geo = geometry_of(geometry)
+    n = TIP.shape[0]
+    Q = np.empty((n, 3))
+    DQ = np.empty((n, 3))
+    DDQ = np.empty((n, 3))
+    err = np.empty(n)
+    z = TIP[0, 2] + geo.tool
+    h = geo.tool
+    for k in range(n):
+        q = _extrapolate(Q, k, (z, z, z))
+        target = vec(TIP[k])
+        polished = False
+        for _ in range(max_iter + 1):
+            P, R, rho, _ = pose(q, geo)
+            miss = sub(target, tool_tip(P, R, geo))
+            if polished or not finite(miss):
+                break
+            Jv, Jw, _ = velocity_maps(legs(R, rho, geo))
+            q = add(q, solve3(_transpose(_tip_columns(Jv, Jw, R[2], h)), miss))
+            polished = abs(miss[0]) < tol and abs(miss[1]) < tol and abs(miss[2]) < tol
+        P, R, rho, _ = pose(q, geo)
+        err[k] = norm(sub(target, tool_tip(P, R, geo)))
+        lg = legs(R, rho, geo)
+        Jv, Jw, Jr = velocity_maps(lg)
+        n_ = R[2]
+        Jt = _transpose(_tip_columns(Jv, Jw, n_, h))
+        dq = solve3(Jt, vec(TIPD[k]))
+        Jdv, Jdw, _ = rate_maps(dq, Jw, Jr, lg)
+        n_dot = cross(combine(Jw, dq), n_)
+        Jdt = (axpy(Jdv[0], -h, add(cross(Jdw[0], n_), cross(Jw[0], n_dot))),
+               axpy(Jdv[1], -h, add(cross(Jdw[1], n_), cross(Jw[1], n_dot))),
+               axpy(Jdv[2], -h, add(cross(Jdw[2], n_), cross(Jw[2], n_dot))))
+        ddq = solve3(Jt, sub(vec(TIPDD[k]), combine(Jdt, dq)))
+        for i in range(3):
+            Q[k, i] = q[i]
+            DQ[k, i] = dq[i]
+            DDQ[k, i] = ddq[i]
+    return Q, DQ, DDQ, err
+
+
+@njit(**JIT)
 def batch_model(Q, DQ, geometry, bodies):
     """``M`` (N, 3, 3) kg, ``C`` (N, 3, 3) kg/s and ``G`` (N, 3) N; ``bodies`` (N, 7) or (1, 7)."""
     geo = geometry_of(geometry)

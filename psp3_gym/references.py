@@ -26,6 +26,14 @@ MAX_DURATION = 3600.0
 MAX_STEPS = 1_000_000
 """Most control steps a reference may be sampled at (memory: 96 bytes a step per path)."""
 
+SOLVERS = ("batch", "sequential")
+"""How :meth:`HarmonicReference.joint_trajectory` solves the inverse kinematics: ``"batch"``, every
+sample by Newton from a level star, all samples at once (NumPy; the numbers of every release since
+0.1.0); ``"sequential"``, one compiled pass, each sample from the previous ones' solutions
+(:meth:`psp3_gym.robot.PSP3Robot.joint_path`: 4-5 times faster, the tip to 2e-16 m against 6e-14 m,
+the joints within 1e-12 relative of ``"batch"``). Drawn paths use ``"sequential"``: a reset on one
+computes its whole trajectory."""
+
 
 def _finite_array(name: str, value, ndim: int) -> np.ndarray:
     """``value`` as a read-only float64 array of ``ndim`` dimensions with finite entries."""
@@ -60,6 +68,7 @@ class HarmonicReference:
         frequencies: (K,) angular frequencies, rad/s.
         phases: (K, 3) phases, rad.
         duration: length of the reference, s.
+        solver: how its joint trajectory is solved, one of :data:`SOLVERS` (default ``"batch"``).
     """
 
     name: str
@@ -68,6 +77,7 @@ class HarmonicReference:
     frequencies: np.ndarray
     phases: np.ndarray
     duration: float
+    solver: str = "batch"
 
     def __post_init__(self) -> None:
         """Checks every field (ValueError naming it); arrays become read-only float64 copies."""
@@ -85,6 +95,8 @@ class HarmonicReference:
             object.__setattr__(self, name, array)
         object.__setattr__(self, "frequencies", frequencies)
         object.__setattr__(self, "duration", number("duration", self.duration, 0.0, MAX_DURATION, low_open=True))
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
 
     def tip(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Tip position (m), velocity (m/s) and acceleration (m/s^2) at times ``t`` (s), each (..., 3)."""
@@ -97,7 +109,7 @@ class HarmonicReference:
         return p, pd, pdd
 
     def joint_trajectory(self, robot: PSP3Robot, dt: float) -> JointTrajectory:
-        """Sample the reference every ``dt`` seconds and map it to the joints."""
+        """Sample the reference every ``dt`` seconds and map it to the joints (with :attr:`solver`)."""
         if self.duration / dt > MAX_STEPS:
             raise ValueError(f"dt={dt} s gives {self.duration / dt:.3g} control steps over the {self.duration} s "
                              f"reference; at most {MAX_STEPS} are allowed (dt >= {self.duration / MAX_STEPS:.3g} s)")
@@ -106,11 +118,14 @@ class HarmonicReference:
             raise ValueError(f"dt must divide the reference duration {self.duration} s, got dt={dt}")
         t = np.arange(steps + 1) * dt
         p, pd, pdd = self.tip(t)
-        q = robot.inverse_kinematics(p)
-        Jt = robot.tip_jacobian(q)
-        dq = np.linalg.solve(Jt, pd[:, :, None])[:, :, 0]
-        Jdt = robot.tip_jacobian_rate(q, dq)
-        ddq = np.linalg.solve(Jt, (pdd - np.einsum("nij,nj->ni", Jdt, dq))[:, :, None])[:, :, 0]
+        if self.solver == "sequential":
+            q, dq, ddq = robot.joint_path(p, pd, pdd)
+        else:
+            q = robot.inverse_kinematics(p)
+            Jt = robot.tip_jacobian(q)
+            dq = np.linalg.solve(Jt, pd[:, :, None])[:, :, 0]
+            Jdt = robot.tip_jacobian_rate(q, dq)
+            ddq = np.linalg.solve(Jt, (pdd - np.einsum("nij,nj->ni", Jdt, dq))[:, :, None])[:, :, 0]
         for array in (t, p, q, dq, ddq):
             array.setflags(write=False)  # shared by every episode: rows handed out must not be writable
         return JointTrajectory(t, p, q, dq, ddq)

@@ -156,7 +156,11 @@ class PSP3Robot:
                 singular = ~(np.abs(np.linalg.det(Jt)) > 0.0)  # Newton cannot go on from there (NaN marks it)
                 Jt[singular], err[singular] = np.eye(3), np.nan
                 Q = Q + np.linalg.solve(Jt, err[:, :, None])[:, :, 0]
-        err = np.linalg.norm(T - self.tool_tip(Q), axis=1)
+        self._check_reached(T, Q, np.linalg.norm(T - self.tool_tip(Q), axis=1), tol)
+        return _unbatch(single, Q)
+
+    def _check_reached(self, T: np.ndarray, Q: np.ndarray, err: np.ndarray, tol: float) -> None:
+        """ValueError naming the first tip of ``T`` (N, 3) that ``Q`` misses by ``err`` (m) or puts outside the workspace."""
         bad = ~(err < max(tol, 1e-10)) | ~self.in_workspace(Q)
         if np.any(bad):
             k = int(np.flatnonzero(bad)[0])
@@ -165,7 +169,26 @@ class PSP3Robot:
                 f"with tip error {err[k]:.3g} m; the workspace is q in {list(self.params.stroke)} m, "
                 f"arm slides rho <= {self.params.arm_length} m, interior angles <= "
                 f"{120 - self.params.singularity_margin_deg} deg")
-        return _unbatch(single, Q)
+
+    def joint_path(self, tip, tip_velocity, tip_acceleration, *, tol: float = 1e-12, max_iter: int = 50):
+        """Joint positions (m), velocities (m/s) and accelerations (m/s^2), each (N, 3), of a densely
+        sampled tip path (N, 3) (m) with its velocity (m/s) and acceleration (m/s^2), in one compiled
+        pass: each sample's inverse kinematics starts from the previous samples' solutions
+        (``psp3_gym._kernels.batch_joint_path``). Exact to the last bits of ``q``, not equal in them
+        to :meth:`inverse_kinematics` (which solves every sample from a level star).
+
+        Raises:
+            ValueError: when a sample is unreachable (as :meth:`inverse_kinematics`), or for shapes that differ.
+        """
+        T, _ = _batch(tip, "tip")
+        TD, _ = _batch(tip_velocity, "tip_velocity")
+        TDD, _ = _batch(tip_acceleration, "tip_acceleration")
+        if not T.shape == TD.shape == TDD.shape:
+            raise ValueError(f"tip, tip_velocity and tip_acceleration must have one shape, got "
+                             f"{T.shape}, {TD.shape} and {TDD.shape}")
+        Q, DQ, DDQ, err = K.batch_joint_path(T, TD, TDD, self.geometry, tol, max_iter)
+        self._check_reached(T, Q, err, tol)
+        return Q, DQ, DDQ
 
     # ------------------------------------------------------------------ workspace
     def interior_angles(self, q):

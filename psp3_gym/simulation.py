@@ -48,7 +48,7 @@ PLANT_KEYS = ("block_mass", "sjoint_part_mass", "star_mass", "sjoint_inertia", "
 payload (kg) and the factors ``1 + beta r`` of :data:`UNCERTAIN_FIELDS` drawn for the episode
 (and ``friction``, the 9 friction values of the episode, when friction is on)."""
 
-REFERENCE_KEYS = ("name", "centre", "amplitudes", "frequencies", "phases", "duration")
+REFERENCE_KEYS = ("name", "centre", "amplitudes", "frequencies", "phases", "duration", "solver")
 """Entries of ``info["reference"]``: the fields of the copy's :class:`HarmonicReference`."""
 
 

@@ -173,7 +173,7 @@ class PathDistribution:
         steps = rng.integers(*self._duration_steps, endpoint=True)
         return HarmonicReference(name=name, centre=centre, amplitudes=amplitudes,
                                  frequencies=2 * np.pi * k / period, phases=phases,
-                                 duration=round(float(steps * DURATION_STEP), 10))
+                                 duration=round(float(steps * DURATION_STEP), 10), solver="sequential")
 
     def is_valid(self, reference: HarmonicReference) -> bool:
         """Whether ``reference`` meets the bounds of this distribution (class docstring)."""
@@ -192,7 +192,8 @@ class PathDistribution:
         return bool(np.max(np.abs(tau)) <= self.force_limit)
 
     def draw(self, rng: np.random.Generator, name: str = "drawn") -> HarmonicReference:
-        """A valid path drawn from ``rng`` (invalid draws are redrawn from the same stream), named ``name``.
+        """A valid path drawn from ``rng`` (invalid draws are redrawn from the same stream), named ``name``,
+        with the ``"sequential"`` solver (:data:`psp3_gym.references.SOLVERS`).
 
         Raises:
             RuntimeError: no valid path in :data:`MAX_ATTEMPTS` draws (the bounds are too tight).

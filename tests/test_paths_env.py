@@ -43,7 +43,7 @@ def test_every_reset_draws_a_path_and_the_same_seed_draws_the_same_one():
     assert refs[0]["name"] == refs[1]["name"] and refs[0]["name"] != refs[2]["name"]
     _, info = env.reset()  # unseeded: the path stream runs on, a new path
     assert info["reference"]["name"] != refs[2]["name"]
-    assert set(refs[0]) == {"name", "centre", "amplitudes", "frequencies", "phases", "duration"}
+    assert set(refs[0]) == {"name", "centre", "amplitudes", "frequencies", "phases", "duration", "solver"}
 
 
 def test_an_episode_replays_exactly_from_its_info_reference():
@@ -162,3 +162,16 @@ def test_a_distribution_must_draw_harmonic_references():
         PSP3Env(reference=Bad()).reset(seed=0)
     with pytest.raises(ValueError, match="reference must be a name, a HarmonicReference or a path distribution"):
         PSP3Env(reference=3)
+
+
+def test_a_training_draw_replays_exactly_with_its_solver():
+    from psp3_gym.tasks import TRAINING
+
+    env = PSP3Env(reference=TRAINING, **KWARGS)
+    _, info = env.reset(seed=2)
+    assert info["reference"]["solver"] == "sequential"  # a drawn path's trajectory is computed at reset
+    replay = PSP3Env(reference=HarmonicReference(**info["reference"]), **KWARGS)
+    drawn, again = _run(env, 2, 300), _run(replay, 2, 300)
+    for a, b in zip(drawn, again, strict=True):
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x, y)

@@ -145,3 +145,35 @@ def test_harmonic_reference_takes_lists_as_read_only_arrays(robot):
 def test_a_tiny_dt_is_refused_before_any_allocation(robot):
     with pytest.raises(ValueError, match=r"dt=1e-09 s gives 4e\+09 control steps .* at most 1000000 are allowed"):
         ellipse(robot).joint_trajectory(robot, 1e-9)
+
+
+# --- the sequential solver of drawn paths ----------------------------------------------------
+
+@pytest.mark.parametrize("make", [lambda: ellipse(), lambda: figure_eight(), lambda: random_smooth(seed=3),
+                                  lambda: __import__("psp3_gym.tasks").tasks.held_out_path("test-fast-0")])
+def test_the_sequential_solver_is_the_batch_one_to_rounding_and_reaches_the_tip_exactly(make):
+    from psp3_gym.robot import PSP3Robot
+
+    robot, reference = PSP3Robot(), make()
+    batch = dataclasses.replace(reference, solver="batch").joint_trajectory(robot, 1e-3)
+    sequential = dataclasses.replace(reference, solver="sequential").joint_trajectory(robot, 1e-3)
+    for name in ("t", "tip"):
+        np.testing.assert_array_equal(getattr(sequential, name), getattr(batch, name))
+    for name in ("q", "dq", "ddq"):
+        a, b = getattr(sequential, name), getattr(batch, name)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * np.abs(b).max())
+    assert np.abs(robot.tool_tip(sequential.q) - sequential.tip).max() < 1e-15  # the batch one stops at 1e-12 m
+    # velocities and accelerations are the tip's, mapped exactly: J_tip dq = tip velocity
+    _, pd, _ = reference.tip(sequential.t)
+    np.testing.assert_allclose(np.einsum("nij,nj->ni", robot.tip_jacobian(sequential.q), sequential.dq), pd,
+                               rtol=0, atol=1e-14)
+
+
+def test_the_sequential_solver_rejects_unreachable_tips_and_unknown_solvers():
+    from psp3_gym.robot import PSP3Robot
+
+    far = dataclasses.replace(ellipse(), centre=np.array([0.05, 0.0, 0.23]), solver="sequential")
+    with pytest.raises(ValueError, match="is unreachable: inverse kinematics ended at"):
+        far.joint_trajectory(PSP3Robot(), 1e-3)
+    with pytest.raises(ValueError, match="solver must be one of batch, sequential, got 'lu'"):
+        dataclasses.replace(ellipse(), solver="lu")
