@@ -268,7 +268,7 @@ def learn(run: Run, out: str | Path, *, eval_freq: int | None = None, eval_episo
                "policy_steps_per_s": model.num_timesteps / train_time,
                "load_average": list(os.getloadavg()), "cpu_count": os.cpu_count(), "threads": threads}
     if evaluation is not None:
-        where = f"held-out paths {', '.join(references)}" if held_out else f"the training path {references[0]}"
+        where = f"{len(references)} held-out test paths" if held_out else f"the training path {references[0]}"
         plot(out, evaluation.rows, f"{settings.tag}: {eval_episodes} episodes on {where} "
                                    f"(seeds {seeds[0]}-{seeds[-1]})")
         summary["eval_references"] = list(references)
