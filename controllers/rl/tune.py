@@ -419,7 +419,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="Optuna storage: an RDB URL or journal:FILE (default: sqlite:///OUT/study.db)")
     parser.add_argument("--study", default=None, help="study name (default: tune-<run tag>)")
     parser.add_argument("--eval-references", default=None,
-                        help="comma-separated evaluation paths (default: figure-eight,random-1,random-2 "
+                        help=f"comma-separated evaluation paths (default: {','.join(EVAL_REFERENCES)} "
                              "without the training reference)")
     parser.add_argument("--eval-episodes", type=int, default=d.eval_episodes,
                         help="episodes per evaluation path (default: %(default)s)")
