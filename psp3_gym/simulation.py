@@ -192,6 +192,9 @@ class BatchSimulation:
             self.streams.update(rngs)
         if restart.any():
             self._draw_restarts(rngs, restart)
+        if actions.dtype != np.float64 or actions.shape != (self.num_envs, 3):  # the machine code reads them raw
+            raise ValueError(f"actions must be float64 forces of shape ({self.num_envs}, 3) (check_actions), "
+                             f"got {actions.dtype} of shape {actions.shape}")
         self._advance_kernel(actions, active, restart, *self._args)
 
     def _draw_restarts(self, rngs: Sequence[np.random.Generator], restart: np.ndarray) -> None:

@@ -258,3 +258,24 @@ def test_a_tiny_dt_is_a_value_error_naming_dt():
 def test_unknown_vector_env_options_are_named():
     with pytest.raises(ValueError, match=r"unknown env option\(s\) \['noise'\]"):
         psp3_gym.PSP3VectorEnv(num_envs=2, noise=0.1)
+
+
+def test_the_simulation_refuses_forces_its_compiled_step_cannot_read():
+    """The step calls the kernel's machine code directly: forces of another dtype or shape are refused, not misread."""
+    from psp3_gym.simulation import BatchSimulation
+
+    sim = BatchSimulation(2)
+    rngs = [np.random.default_rng(0), np.random.default_rng(1)]
+    sim.reset(rngs)
+    go, stay = np.ones(2, dtype=bool), np.zeros(2, dtype=bool)
+    for forces in (np.zeros((2, 3), dtype=np.float32), np.zeros((3, 3)), np.zeros(6)):
+        with pytest.raises(ValueError, match=r"actions must be float64 forces of shape \(2, 3\)"):
+            sim.step(forces, rngs, go, stay)
+    forces = np.arange(12.0).reshape(4, 3) * 10.0
+    sim.step(forces[::2], rngs, go, stay)  # a strided view is read right
+    contiguous = BatchSimulation(2)
+    other = [np.random.default_rng(0), np.random.default_rng(1)]
+    contiguous.reset(other)
+    contiguous.step(forces[::2].copy(), other, go, stay)
+    np.testing.assert_array_equal(sim.tau, forces[::2])
+    np.testing.assert_array_equal(sim.obs, contiguous.obs)
