@@ -9,8 +9,8 @@ with the machine's load average, read before and after it):
 - ``compare``: each of ``--runs`` (an algorithm at its default hyperparameters, optionally
   with ``@KEY=VALUE`` overrides) trained for the same wall-clock ``--budget`` on the default
   task, then evaluated through the evaluation harness's one-episode loop
-  (``evaluate.runner.execute``, 1 ms, alpha = 0, harness seed 0) on the 4 s ellipse (the
-  training path) and the figure-eight (a path it never trained on): SAE (m), mean tip error
+  (``evaluate.runner.execute``, 1 ms, alpha = 0, harness seed 0) on the 4 s ellipse and the
+  figure-eight (held-out paths of the default task, which trains on drawn paths): SAE (m), mean tip error
   (mm), whether it left the workspace, policy and env steps, env steps/s.
   Hyperparameter search is ``psp3-train tune`` (Optuna); the hand-run trials of 0.2.0 are
   kept in the results file and listed by ``table``.

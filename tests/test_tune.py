@@ -92,8 +92,8 @@ def test_sampled_values_update_the_file_entry():
     merged = overrides_of(task, {"learning_rate": 0.01, "policy_kwargs.log_std_init": -2.0})
     assert merged == {"n_timesteps": 64, "learning_rate": 0.01, "policy_kwargs": {"net_arch": [8], "log_std_init": -2.0}}
     from_file = overrides_of(TrainSettings(), {"policy_kwargs.net_arch": [16]})  # the rest of the file's mapping stays
-    assert from_file == {"policy_kwargs": {"net_arch": [16], "log_std_init": -1.0}}
-    assert resolve("ppo", from_file).kwargs["policy_kwargs"] == {"net_arch": [16], "log_std_init": -1.0}
+    assert from_file == {"policy_kwargs": {"net_arch": [16], "log_std_init": -0.72}}
+    assert resolve("ppo", from_file).kwargs["policy_kwargs"] == {"net_arch": [16], "log_std_init": -0.72}
 
 
 def test_crash_scored_error_counts_the_steps_after_a_crash():
@@ -271,8 +271,8 @@ def test_default_params_are_the_hyperparameter_files_values():
     from controllers.rl.tune import default_params
 
     params = default_params(TrainSettings(), read_search_space("ppo"))
-    assert params == {"learning_rate": 1.0e-3, "n_epochs": 10, "batch_size": 2048, "gamma": 0.99, "gae_lambda": 0.95,
-                      "clip_range": 0.2, "policy_kwargs.log_std_init": -1.0, "policy_kwargs.net_arch": "[64, 64]"}
+    assert params == {"learning_rate": 1.3e-4, "n_epochs": 4, "batch_size": 4096, "gamma": 0.98, "gae_lambda": 0.97,
+                      "clip_range": 0.12, "policy_kwargs.log_std_init": -0.72, "policy_kwargs.net_arch": "[128, 128]"}
     with pytest.raises(ValueError, match=r"the default of n_epochs \(30\) is not in the search space"):
         default_params(TrainSettings(hyperparams={"n_epochs": 30}), read_search_space("ppo"))
 

@@ -43,21 +43,21 @@ td3:
   policy_kwargs: {net_arch: [400, 300]}
 
 ppo:
-  # the default psp3-train run (PD + gravity base, drawn paths): 3 M policy steps, about 12 minutes
-  # on 2 cores at load 1-1.5 (docs/rl.md, "Generalisation")
+  # the default psp3-train run (PD + gravity base, drawn paths), chosen by `psp3-train tune` (8 trials
+  # at 1.5 M steps, best trial 2 rounded; docs/rl.md, "Tune"): 3 M policy steps, 9 minutes on 2 cores
   n_timesteps: 3000000
   n_envs: 128
   normalize: {norm_obs: true, norm_reward: true}
   policy: MlpPolicy
   n_steps: 256
-  batch_size: 2048
-  n_epochs: 10
-  learning_rate: 1.0e-3
-  gamma: 0.99
-  gae_lambda: 0.95
-  clip_range: 0.2
+  batch_size: 4096
+  n_epochs: 4
+  learning_rate: 1.3e-4
+  gamma: 0.98
+  gae_lambda: 0.97
+  clip_range: 0.12
   ent_coef: 0.0
-  policy_kwargs: {net_arch: [64, 64], log_std_init: -1.0}
+  policy_kwargs: {net_arch: [128, 128], log_std_init: -0.72}
 
 recurrent-ppo:
   # SB3-contrib's RecurrentPPO: PPO's default task settings with an LSTM (64 units) before the
