@@ -44,7 +44,7 @@ RESIDUAL_SCALE = 100.0
 DEFAULT_RESIDUAL = "pd-g"
 """The default base of ``psp3-train``: PD + gravity (the nominal model's noisy ``G`` only). On the
 training distribution a pure PPO policy did not track the held-out paths in 15 minutes (20-72 mm);
-the residual on PD + gravity did (0.06-0.41 mm per family; ``docs/rl.md``, "Generalisation")."""
+the residual on PD + gravity did (0.064-0.17 mm per family; ``docs/rl.md``, "Generalisation")."""
 
 
 def training_path(name: str) -> HarmonicReference | PathDistribution:
