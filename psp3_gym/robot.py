@@ -174,8 +174,8 @@ class PSP3Robot:
         """Joint positions (m), velocities (m/s) and accelerations (m/s^2), each (N, 3), of a densely
         sampled tip path (N, 3) (m) with its velocity (m/s) and acceleration (m/s^2), in one compiled
         pass: each sample's inverse kinematics starts from the previous samples' solutions
-        (``psp3_gym._kernels.batch_joint_path``). Exact to the last bits of ``q``, not equal in them
-        to :meth:`inverse_kinematics` (which solves every sample from a level star).
+        (``psp3_gym._kernels.batch_joint_path``). The tip is reached to about 2e-16 m; the last bits
+        of ``q`` differ from :meth:`inverse_kinematics`' (which solves every sample from a level star).
 
         Raises:
             ValueError: when a sample is unreachable (as :meth:`inverse_kinematics`), or for shapes that differ.
