@@ -239,14 +239,14 @@ def learn(run: Run, out: str | Path, *, eval_freq: int | None = None, eval_episo
     if eval_freq > 0:
         policy = RLController(SavedAgent(out, model, model.get_vec_normalize_env(), settings, run.base, {}))
         references = evaluation_references(settings, eval_references)
-        held_out = references != (settings.reference,)
-        sims = [dataclasses.replace(settings, reference=name, duration=None if held_out else settings.duration)
+        on_training_path = references == (settings.reference,)
+        sims = [dataclasses.replace(settings, reference=name, duration=settings.duration if on_training_path else None)
                 .make_simulation(eval_episodes) for name in references]
         seeds = [settings.seed + EVAL_SEED_OFFSET + i for i in range(eval_episodes)]
         evaluation = Evaluation(lambda: concatenate([run_episodes(policy, sim, seeds) for sim in sims]), eval_freq,
                                 hyperparams.n_timesteps, lambda: training_env.env_steps,
                                 on_row=lambda rows: write_csv(out, rows),
-                                on_best=(lambda: None) if held_out else (lambda: save(out / "best")))
+                                on_best=(lambda: save(out / "best")) if on_training_path else (lambda: None))
         callbacks.append(evaluation)
     if max_time is not None:
         callbacks.append(WallClockLimit(max_time))
@@ -268,7 +268,9 @@ def learn(run: Run, out: str | Path, *, eval_freq: int | None = None, eval_episo
                "policy_steps_per_s": model.num_timesteps / train_time,
                "load_average": list(os.getloadavg()), "cpu_count": os.cpu_count(), "threads": threads}
     if evaluation is not None:
-        where = f"{len(references)} held-out test paths" if held_out else f"the training path {references[0]}"
+        where = (f"the training path {references[0]}" if on_training_path else
+                 f"{len(references)} held-out test paths" if settings.reference == DISTRIBUTION_NAME else
+                 f"{len(references)} evaluation paths")
         plot(out, evaluation.rows, f"{settings.tag}: {eval_episodes} episodes on {where} "
                                    f"(seeds {seeds[0]}-{seeds[-1]})")
         summary["eval_references"] = list(references)
@@ -300,8 +302,9 @@ def train(settings: TrainSettings, out: str | Path, *, force: bool = False, eval
             of the run; 0: none.
         eval_episodes: episodes per evaluation path, >= 1.
         eval_references: the evaluation paths (:func:`evaluation_references`; default the
-            training path, or one held-out test path per family for the training distribution,
-            where no ``best/`` is kept: it would be chosen on test paths).
+            training path, or one held-out test path per family for the training distribution).
+            ``best/`` is kept only when they are the training path alone: on other paths it
+            would be a model chosen on them.
         checkpoint_freq: policy steps between checkpoints ``out/checkpoints/step_N``; 0 disables them.
         progress: show a progress bar.
         verbose: Stable-Baselines3 verbosity (0, 1 or 2).
