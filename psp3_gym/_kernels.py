@@ -765,16 +765,15 @@ def batch_joint_path(TIP, TIPD, TIPDD, geometry, tol, max_iter):
         q = _extrapolate(Q, k, (z, z, z))
         target = vec(TIP[k])
         polished = False
-        for _ in range(max_iter + 1):
+        for step in range(max_iter + 1):  # the pose of the last q is the one the loop ends on
             P, R, rho, _ = pose(q, geo)
             miss = sub(target, tool_tip(P, R, geo))
-            if polished or not finite(miss):
+            if polished or step == max_iter or not finite(miss):
                 break
             Jv, Jw, _ = velocity_maps(legs(R, rho, geo))
             q = add(q, solve3(_transpose(_tip_columns(Jv, Jw, R[2], h)), miss))
             polished = abs(miss[0]) < tol and abs(miss[1]) < tol and abs(miss[2]) < tol
-        P, R, rho, _ = pose(q, geo)
-        err[k] = norm(sub(target, tool_tip(P, R, geo)))
+        err[k] = norm(miss)
         lg = legs(R, rho, geo)
         Jv, Jw, Jr = velocity_maps(lg)
         n_ = R[2]

@@ -30,9 +30,9 @@ SOLVERS = ("batch", "sequential")
 """How :meth:`HarmonicReference.joint_trajectory` solves the inverse kinematics: ``"batch"``, every
 sample by Newton from a level star, all samples at once (NumPy; the numbers of every release since
 0.1.0); ``"sequential"``, one compiled pass, each sample from the previous ones' solutions
-(:meth:`psp3_gym.robot.PSP3Robot.joint_path`: 4-5 times faster, the tip to 2e-16 m against 6e-14 m,
-the joints within 1e-12 relative of ``"batch"``). Drawn paths use ``"sequential"``: a reset on one
-computes its whole trajectory."""
+(:meth:`psp3_gym.robot.PSP3Robot.joint_path`: 4-5 times faster, the tip to 2e-16 m against 6e-14 m;
+the joint path agrees with ``"batch"``'s to 1e-9 of its largest value, the positions to 2e-11).
+Drawn paths use ``"sequential"``: a reset on one computes its whole trajectory."""
 
 
 def _finite_array(name: str, value, ndim: int) -> np.ndarray:
