@@ -296,3 +296,38 @@ def test_a_missing_search_space_file_exits_2_naming_it(tmp_path, capsys):
 def test_timeout_stops_starting_trials(tmp_path):
     assert train_main(tune_argv(tmp_path / "out", space_file(tmp_path), "--trials", "5", "--timeout", "0.001")) == 0
     assert len(load_study(tmp_path / "out").trials) == 1  # Optuna checks the timeout after each trial
+
+
+def test_a_trial_time_budget_stops_each_trial_by_its_training_seconds(tmp_path):
+    """--trial-time: the trials stop after their seconds of training, long before --timesteps, with
+    one intermediate value per evaluation (the pruner's step k is the k-th evaluation)."""
+    space = space_file(tmp_path, {"ppo": {"learning_rate": {"type": "categorical", "choices": [1.0e-3, 3.0e-4]}}})
+    out = tmp_path / "out"
+    argv = [a if a != "64" else "100000000" for a in tune_argv(out, space, "--trials", "2", "--trial-time", "1.5",
+                                                              "--evaluations", "3")]
+    assert train_main(argv) == 0
+    study = load_study(out)
+    assert study.user_attrs["evaluation"]["trial_time_s"] == 1.5
+    for t in study.trials:
+        assert t.state.name == "COMPLETE"
+        assert 0 < t.user_attrs["policy_steps"] < 100000000
+        assert 1.5 <= t.user_attrs["wall_time_s"]  # training seconds plus the evaluations'
+        assert sorted(t.intermediate_values) == [1, 2, 3]
+        assert t.value == t.intermediate_values[3]
+    with pytest.raises(ValueError, match="trial_time must be a finite number > 0"):
+        TuneSettings(trial_time=0)
+
+
+def test_the_grid_sampler_runs_every_combination_once(tmp_path, capsys):
+    space = space_file(tmp_path, {"ppo": {"learning_rate": {"type": "categorical", "choices": [1.0e-3, 3.0e-4]},
+                                          "policy_kwargs.net_arch": {"type": "categorical",
+                                                                     "choices": [[8], [16, 16]]}}})
+    assert train_main(tune_argv(tmp_path / "out", space, "--trials", "9", "--sampler", "grid")) == 0
+    trials = load_study(tmp_path / "out").trials
+    assert sorted((t.params["learning_rate"], t.params["policy_kwargs.net_arch"]) for t in trials) == \
+        [(3.0e-4, "[16, 16]"), (3.0e-4, "[8]"), (1.0e-3, "[16, 16]"), (1.0e-3, "[8]")]  # then the grid is exhausted
+    with pytest.raises(SystemExit) as exc:
+        train_main(tune_argv(tmp_path / "ranged", space_file(tmp_path), "--sampler", "grid"))
+    assert exc.value.code == 2
+    assert "sampler grid needs a search space of categorical entries only; learning_rate, n_epochs are ranges" \
+        in capsys.readouterr().err

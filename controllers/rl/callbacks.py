@@ -88,7 +88,8 @@ class WallClockLimit(BaseCallback):
 
 class Evaluation(BaseCallback):
     """Evaluate the deterministic policy at the start of training, every ``every`` policy
-    steps and at the end (after the last update); each evaluation appends a row to :attr:`rows` (the columns of
+    steps (or seconds, with ``by_time``) and at the end (after the last update); each
+    evaluation appends a row to :attr:`rows` (the columns of
     :data:`controllers.rl.curves.COLUMNS`) and calls ``on_row(rows)``; ``on_best()`` is
     called when an evaluation beats all earlier ones (fewer crashed episodes, then a lower mean SAE).
     Each evaluation's mean tip error (mm) and mean SAE (m) are also logged as the scalars
@@ -102,15 +103,18 @@ class Evaluation(BaseCallback):
         env_steps: the training env's count of 1 ms env steps so far.
         on_row: gets the rows after each evaluation (to write the curve).
         on_best: saves the best policy.
+        by_time: count ``every`` and ``total`` in seconds of training wall time (the
+            evaluations' own time left out) instead of policy steps, and stop learning at
+            ``total``: a budget that is the same for every run whatever its cost per step.
     """
 
-    def __init__(self, evaluate: Callable[[], Episodes], every: int, total: int, env_steps: Callable[[], int],
-                 on_row: Callable[[list[dict]], object], on_best: Callable[[], object]):
+    def __init__(self, evaluate: Callable[[], Episodes], every: float, total: float, env_steps: Callable[[], int],
+                 on_row: Callable[[list[dict]], object], on_best: Callable[[], object], by_time: bool = False):
         super().__init__()
-        if every < 1:
-            raise ValueError(f"every must be >= 1, got {every!r}")
+        if not every >= (1e-9 if by_time else 1):
+            raise ValueError(f"every must be {'> 0 s' if by_time else '>= 1 policy step'}, got {every!r}")
         self.evaluate, self.every, self.total, self.env_steps = evaluate, every, total, env_steps
-        self.on_row, self.on_best = on_row, on_best
+        self.on_row, self.on_best, self.by_time = on_row, on_best, by_time
         self.rows: list[dict] = []
         self.seconds = 0.0
         """Wall time spent evaluating, s."""
@@ -122,8 +126,18 @@ class Evaluation(BaseCallback):
         self._start = time.perf_counter()
         self._run()
 
+    def training_seconds(self) -> float:
+        """Wall time since training started, without the evaluations', s."""
+        return time.perf_counter() - self._start - self.seconds
+
+    def _position(self) -> float:
+        return self.training_seconds() if self.by_time else self.num_timesteps
+
     def _on_step(self) -> bool:
-        if self._next <= self.num_timesteps < self.total:
+        position = self._position()
+        if self.by_time and position >= self.total:
+            return False
+        if self._next <= position < self.total:
             self._run()
         return True
 
@@ -131,6 +145,7 @@ class Evaluation(BaseCallback):
         self._run()
 
     def _run(self) -> None:
+        position = self._position()
         start = time.perf_counter()
         episodes = self.evaluate()
         self.seconds += time.perf_counter() - start
@@ -144,7 +159,7 @@ class Evaluation(BaseCallback):
         self.logger.record("eval/mean_tip_error_mm", row["mean_tip_error_mm"])
         self.logger.record("eval/sae_m", row["sae_m"])
         self.logger.dump(self.num_timesteps)
-        self._next = self.num_timesteps + self.every
+        self._next = position + self.every
         self.on_row(self.rows)
         score = (row["crashed"], row["sae_m"])
         if self._best is None or score < self._best:

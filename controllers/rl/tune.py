@@ -14,7 +14,10 @@ the mean over those episodes of the mean tip error (mm) over the whole reference
 1 ms step after leaving the workspace counts as ``termination_penalty`` mm (the training
 env's crash penalty): a policy that crashes early cannot look good.
 The intermediate evaluations of each trial are reported to Optuna, whose median pruner stops
-trials that are worse than the median of earlier ones at the same step.
+trials that are worse than the median of earlier ones at the same step. With a time budget
+(``--trial-time``) every trial trains for the same seconds, whatever a step costs it, and
+step k of the pruner is its k-th evaluation. ``--sampler grid`` runs every combination of a
+categorical search space once (a sweep, e.g. of ``gradient_steps``).
 
 The output folder gets ``study.db`` (the default SQLite storage), ``trials/trial_N/`` (each
 completed trial's model folder, loadable as ``rl:PATH``), ``best_hyperparams.yml`` (the best
@@ -58,6 +61,9 @@ EVAL_REFERENCES = ("figure-eight", "test-large-0", "test-fast-0")
 TYPES = ("float", "int", "categorical")
 """Distribution types of a search-space entry."""
 
+SAMPLERS = ("tpe", "random", "grid")
+"""Samplers of :attr:`TuneSettings.sampler`."""
+
 STUDY_FILE = "study.db"
 BEST_FILE = "best_hyperparams.yml"
 
@@ -76,6 +82,14 @@ class TuneSettings:
         evaluations: intermediate evaluations of a trial (reported to the pruner), >= 1.
         startup_trials: trials before the pruner prunes and the sampler stops sampling at random, >= 0.
         search_space: the search-space file (None: the package's).
+        trial_time: train each trial for this many seconds of training wall time (evaluations
+            not counted), or ``n_timesteps`` if it comes first, with the evaluations at equal
+            fractions of it; None: ``n_timesteps`` and evaluations at equal fractions of the
+            steps. A time budget ranks hyperparameters that change the cost of a step (an
+            off-policy algorithm's ``gradient_steps``, ``n_envs``) at the same cost.
+        sampler: ``"tpe"`` (Optuna's TPE, random for the first ``startup_trials``), ``"random"``,
+            or ``"grid"`` (every combination of a search space whose entries are all categorical,
+            each once).
     """
 
     trials: int = 10
@@ -87,14 +101,19 @@ class TuneSettings:
     evaluations: int = 5
     startup_trials: int = 4
     search_space: str | None = None
+    trial_time: float | None = None
+    sampler: str = "tpe"
 
     def __post_init__(self):
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen dataclass)
         for name, low in (("trials", 1), ("jobs", 1), ("seed", 0), ("eval_episodes", 1), ("evaluations", 1),
                           ("startup_trials", 0)):
             set_(name, integer(name, getattr(self, name), low))
-        if self.timeout is not None:
-            set_("timeout", number("timeout", self.timeout, 0.0, low_open=True))
+        for name in ("timeout", "trial_time"):
+            if getattr(self, name) is not None:
+                set_(name, number(name, getattr(self, name), 0.0, low_open=True))
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {', '.join(SAMPLERS)}, got {self.sampler!r}")
         if self.eval_references is not None:
             set_("eval_references", tuple(self.eval_references))
 
@@ -223,7 +242,26 @@ def study_attributes(task: TrainSettings, tune: TuneSettings) -> dict[str, Any]:
     return {"task": {**task.to_dict(), "hyperparams_file": task.hyperparams_file},
             "search_space": read_search_space(task.algo, tune.search_space),
             "evaluation": {"references": list(tune.references(task)), "episodes": tune.eval_episodes,
-                           "evaluations": tune.evaluations}}
+                           "evaluations": tune.evaluations,
+                           **({} if tune.trial_time is None else {"trial_time_s": tune.trial_time})}}
+
+
+def make_sampler(tune: TuneSettings, space: dict[str, dict[str, Any]], seed: int):
+    """The Optuna sampler of ``tune.sampler``; ValueError for ``"grid"`` on a space with a
+    float or int entry (a grid needs the values: make them categorical)."""
+    import optuna
+
+    if tune.sampler == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
+    if tune.sampler == "tpe":
+        return optuna.samplers.TPESampler(seed=seed, n_startup_trials=tune.startup_trials)
+    ranged = [key for key, spec in space.items() if spec["type"] != "categorical"]
+    if ranged:
+        raise ValueError(f"sampler grid needs a search space of categorical entries only; {', '.join(ranged)} "
+                         "are ranges (give their values as {type: categorical, choices: [...]})")
+    return optuna.samplers.GridSampler(
+        {key: spec["choices"] if _plain(spec["choices"]) else [json.dumps(c) for c in spec["choices"]]
+         for key, spec in space.items()}, seed=seed)
 
 
 def open_study(name: str, storage, task: TrainSettings, tune: TuneSettings, sampler_seed: int):
@@ -232,7 +270,7 @@ def open_study(name: str, storage, task: TrainSettings, tune: TuneSettings, samp
     import optuna
 
     wanted = json.loads(json.dumps(study_attributes(task, tune)))
-    sampler = optuna.samplers.TPESampler(seed=sampler_seed, n_startup_trials=tune.startup_trials)
+    sampler = make_sampler(tune, read_search_space(task.algo, tune.search_space), sampler_seed)
     pruner = optuna.pruners.MedianPruner(n_startup_trials=tune.startup_trials, n_warmup_steps=0)
     study = optuna.create_study(study_name=name, storage=storage, direction="minimize", sampler=sampler, pruner=pruner,
                                 load_if_exists=True)
@@ -304,18 +342,25 @@ def objective(trial, task: TrainSettings, tune: TuneSettings, out: Path, threads
                 raise ValueError(f"the evaluation at {steps} policy steps gave {value}")
             if steps == 0:  # the untrained policy: the same in every trial of one seed, and it would be
                 return      # the "best so far" the median pruner compares
-            trial.report(value, steps)
+            # the pruner compares trials at equal steps: policy steps, or with a time budget the
+            # evaluation's number k (after k / evaluations of the budget)
+            step = len(rows) - 1 if by_time else steps
+            trial.report(value, step)
             if trial.should_prune():
                 raise optuna.TrialPruned(f"pruned at {steps} policy steps: {value:.4g} mm")
 
         n = run.hyperparams.n_timesteps
-        callback = Evaluation(evaluate, max(n // tune.evaluations, 1), n, lambda: run.venv.unwrapped.env_steps,
-                              on_row=report, on_best=lambda: None)
+        by_time = tune.trial_time is not None
+        total = tune.trial_time if by_time else n
+        every = total / tune.evaluations if by_time else max(n // tune.evaluations, 1)
+        callback = Evaluation(evaluate, every, total, lambda: run.venv.unwrapped.env_steps,
+                              on_row=report, on_best=lambda: None, by_time=by_time)
         start = time.perf_counter()
         model.learn(total_timesteps=n, callback=[callback])
         wall = time.perf_counter() - start
         save_agent(folder, model, model.get_vec_normalize_env(), settings, run.hyperparams, run.base)
         trial.set_user_attr("wall_time_s", round(wall, 2))
+        trial.set_user_attr("policy_steps", int(model.num_timesteps))
         trial.set_user_attr("env_steps_per_s", round(run.venv.unwrapped.env_steps / (wall - callback.seconds)))
         trial.set_user_attr("crashed", callback.rows[-1]["crashed"])
         return scores[-1]
@@ -413,6 +458,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--search-space", default=None, help="search-space file (default: the package's)")
     parser.add_argument("--trials", type=int, default=d.trials, help="trials to add to the study (default: %(default)s)")
     parser.add_argument("--timeout", type=float, default=None, help="stop starting trials after S seconds")
+    parser.add_argument("--trial-time", type=float, default=None,
+                        help="train each trial for S seconds of wall time (evaluations not counted), "
+                             "at most --timesteps (default: --timesteps only)")
+    parser.add_argument("--sampler", choices=SAMPLERS, default=d.sampler,
+                        help="tpe, random, or grid (every combination of a categorical search space; "
+                             "default: %(default)s)")
     parser.add_argument("--jobs", type=int, default=d.jobs,
                         help="worker processes sharing the trials, on one study (default: %(default)s)")
     parser.add_argument("--storage", default=None,
@@ -452,7 +503,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         references = None if args.eval_references is None else tuple(args.eval_references.split(","))
         tune = TuneSettings(trials=args.trials, timeout=args.timeout, jobs=args.jobs, seed=args.seed,
                             eval_references=references, eval_episodes=args.eval_episodes, evaluations=args.evaluations,
-                            startup_trials=args.startup_trials, search_space=args.search_space)
+                            startup_trials=args.startup_trials, search_space=args.search_space,
+                            trial_time=args.trial_time, sampler=args.sampler)
         integer("threads", args.threads, 1)
         out = Path(args.out) if args.out else Path("results") / "tune" / task.tag
         prepare_folder(out, force=True)
