@@ -53,11 +53,11 @@ def sae(controller, seed: int, **env_kwargs) -> float:
 
 
 def identified(type2: bool, logs, noise: float = 0.0, seed: int = 0, block: float = 1.0) -> tuple[FuzzyCTC, dict]:
-    """The fuzzy CTC identified as ``it2-fctc-id`` / ``t1-fctc-id`` would be (ridge 30, 100 replicates)."""
+    """The fuzzy CTC identified as ``it2-fctc-id`` / ``t1-fctc-id`` would be (cross-validated ridge, 100 replicates)."""
     ctrl = FuzzyCTC(type2=type2)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        report = ctrl.identify(list(logs), noise, seed, ridge=30.0, block=block)
+        report = ctrl.identify(list(logs), noise, seed, block=block)
     return ctrl, {"summary": report.summary(), "pd": report.positive_definite,
                   "warnings": sorted({str(w.message)[:80] for w in caught})}
 

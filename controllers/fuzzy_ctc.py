@@ -34,7 +34,14 @@ from controllers import _fuzzy_kernel
 from controllers.base import Controller, check_observation
 from controllers.classic import CTCController
 from controllers.fuzzy import IntervalFuzzySystem, pack_systems
-from controllers.identification import RIDGE, Differentiator, IdentificationReport, excitation_logs, identify_system
+from controllers.identification import (
+    RIDGE,
+    Differentiator,
+    IdentificationReport,
+    check_ridge,
+    excitation_logs,
+    identify_system,
+)
 from controllers.rule_learning import SIGMA_PER_SUBDOMAIN, RuleReport, fit_fuzzy_system
 from psp3_gym._rng import Generators
 from psp3_gym.env import PSP3Env
@@ -327,15 +334,16 @@ class FuzzyCTC(_FuzzyStep):
         self.system = system
         return report
 
-    def identify(self, logs, noise: float = 0.0, seed: int = 0, *, ridge: float = RIDGE, prior: str | None = "nominal",
+    def identify(self, logs, noise: float = 0.0, seed: int = 0, *, ridge: float | str = RIDGE,
+                 prior: str | None = "nominal",
                  bootstrap: int = 100, block: float = 1.0, differentiator: Differentiator | None = None,
                  settings: dict | None = None) -> IdentificationReport:
         """Learn the approximators from robot logs by Takagi-Sugeno identification
         (:func:`controllers.identification.identify_system`, docs/design.md section 3.9).
 
         logs: ``.npz`` paths or mappings with ``t``, ``q``, ``dq``, ``tau``. noise in [0, 1]:
-        Eq. 17 noise put on the logged forces (seeded by ``seed``). ridge >= 0 (samples) and
-        prior (``"nominal"`` or None): the pull toward the nominal consequents. bootstrap: IT2
+        Eq. 17 noise put on the logged forces (seeded by ``seed``). ridge (>= 0 samples, or
+        ``"cv"``: cross-validated) and prior (``"nominal"`` or None): the pull toward the nominal consequents. bootstrap: IT2
         replicates (>= 2; ignored for T1) over blocks of ``block`` s; the IT2 consequent
         half-width is ``spread_factor`` bootstrap standard deviations. Returns the report; a
         fit whose M is not positive definite on its data warns (NotPositiveDefiniteWarning).
@@ -431,12 +439,12 @@ class IdentifiedFuzzyCTC(FuzzyCTC):
                  blur_fraction: float = 0.1, spread_factor: float = 1.0, uncertainty_threshold: float | None = None,
                  sigma_fraction: float = SIGMA_PER_SUBDOMAIN, runtime_noise: float = 0.0,
                  runtime_seed: int | None = None, log_seconds: float = 64.0, log_amplitude: float = 0.022,
-                 ridge: float = RIDGE, bootstrap: int = 100, block: float = 1.0):
+                 ridge: float | str = RIDGE, bootstrap: int = 100, block: float = 1.0):
         super().__init__(type2, kp, kd, n_sets, blur_fraction, spread_factor, "max", uncertainty_threshold,
                          sigma_fraction, runtime_noise, runtime_seed)
         self.log_seconds = number("log_seconds", log_seconds, 0.0, 400.0, low_open=True)
         self.log_amplitude = number("log_amplitude", log_amplitude, 0.0, 0.023, low_open=True)
-        self.ridge = number("ridge", ridge, 0.0)
+        self.ridge = check_ridge(ridge)
         self.bootstrap = integer("bootstrap", bootstrap, 2)
         self.block = number("block", block, 0.0, low_open=True)
 

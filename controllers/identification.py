@@ -34,6 +34,15 @@ counts in samples: a prior worth ``ridge`` rows of data) and ``theta0`` the prio
 nominal formulas at each rule's antecedent centre (``prior="nominal"``,
 :func:`nominal_consequents`) or zero (``prior=None``).
 
+Ridge by cross-validation (``ridge="cv"``, the default): how far to trust the prior depends
+on how wrong it is, which only the data can tell. Each ridge of :data:`RIDGE_GRID` is scored
+by the RMS force error on held-out folds, each fold fitted from all the others, and the
+lowest wins. The folds are the logs when there are at least :data:`CV_FOLDS` of them (a log
+of another path is the nearest thing in the data to a path the fit will meet), else
+:data:`CV_FOLDS` runs of consecutive bootstrap blocks (pieces of the one block if there is
+only one). On an exact prior the score keeps
+falling with the ridge; on a wrong one it has a minimum.
+
 IT2 footprint (``bootstrap > 0``): a block bootstrap. The logs are cut into blocks of
 ``block`` seconds; each replicate redraws as many blocks with replacement and refits; the
 consequent half-width is ``spread_factor`` times the standard deviation of the replicates.
@@ -90,9 +99,13 @@ N_JOINTS = 3
 PER_RULE = 18
 """Unknowns per rule: 6 of the symmetric M, 9 of C, 3 of G."""
 STREAM = 16
-RIDGE = 30.0
-"""Default weight of the prior, in samples (30 ms of 1 ms logs against the 64 s the harness logs)."""
 """First spawn-key entry of this module's random streams (module docstring)."""
+RIDGE = "cv"
+"""Default weight of the prior: chosen by cross-validation from :data:`RIDGE_GRID` (module docstring)."""
+RIDGE_GRID = (0.0, *np.round(10.0 ** np.arange(1.0, 5.01, 0.5), 1).tolist())
+"""The ridges (samples) that ``ridge="cv"`` chooses from: 0, then 10 to 1e5 at half decades."""
+CV_FOLDS = 8
+"""Cross-validation folds when the logs are fewer (module docstring)."""
 _UPPER = [(a, b) for a in range(3) for b in range(a, 3)]
 
 
@@ -281,7 +294,9 @@ class IdentificationReport:
     normal matrix that was solved (``data_condition``: the same without the ridge, inf when
     a rule is never reached); min_mass_eigenvalue, kg: smallest eigenvalue of the
     identified M over the training samples, and not_pd_samples how many have M not positive
-    definite; bootstrap replicates and blocks (0 for a type-1 fit).
+    definite; ridge, samples (the one chosen, with ``ridge="cv"``); validation: with
+    ``ridge="cv"``, the cross-validated RMS force error, N, of each ridge of the grid (else
+    None); bootstrap replicates and blocks (0 for a type-1 fit).
     """
 
     n_logs: int
@@ -297,6 +312,7 @@ class IdentificationReport:
     prior: str | None
     bootstrap: int
     blocks: int
+    validation: dict[float, float] | None = None
 
     @property
     def n_reached(self) -> int:
@@ -310,8 +326,11 @@ class IdentificationReport:
 
     def summary(self) -> str:
         rms = ", ".join(f"{r:.3g}" for r in self.residual_rms)
+        chosen = f"{self.ridge:g}" + (f" (cross-validated, {self.validation[self.ridge]:.3g} N)"
+                                      if self.validation else "")
         return (f"TS identification from {self.n_logs} logs ({self.seconds:g} s): {self.n_reached}/{self.counts.size} "
-                f"rules reached, residual RMS ({rms}) N, condition {self.condition:.3g} (data {self.data_condition:.3g}), "
+                f"rules reached, residual RMS ({rms}) N, ridge {chosen}, "
+                f"condition {self.condition:.3g} (data {self.data_condition:.3g}), "
                 f"min eig M {self.min_mass_eigenvalue:.4g} kg" +
                 ("" if self.positive_definite else f", NOT positive definite at {self.not_pd_samples} samples"))
 
@@ -321,7 +340,8 @@ class IdentificationReport:
                 "counts": self.counts.tolist(), "residual_rms": self.residual_rms.tolist(),
                 "condition": self.condition, "data_condition": self.data_condition,
                 "min_mass_eigenvalue": self.min_mass_eigenvalue, "not_pd_samples": self.not_pd_samples,
-                "ridge": self.ridge, "prior": self.prior, "bootstrap": self.bootstrap, "blocks": self.blocks}
+                "ridge": self.ridge, "prior": self.prior, "bootstrap": self.bootstrap, "blocks": self.blocks,
+                "validation": None if self.validation is None else [[r, e] for r, e in self.validation.items()]}
 
 
 def _element_map() -> np.ndarray:
@@ -397,6 +417,32 @@ def _solve(gram: np.ndarray, rhs: np.ndarray, penalty: np.ndarray, theta0: np.nd
     return z * scale
 
 
+def check_ridge(ridge) -> float | str:
+    """``ridge`` as a float >= 0, or ``"cv"``; ValueError naming it otherwise."""
+    if isinstance(ridge, str):
+        if ridge != "cv":
+            raise ValueError(f"ridge must be a number >= 0 or 'cv' (cross-validated), got {ridge!r}")
+        return ridge
+    return number("ridge", ridge, 0.0)
+
+
+def cross_validate(grams: np.ndarray, rhss: np.ndarray, squares: np.ndarray, unit: np.ndarray, theta0: np.ndarray,
+                   n_rows: int) -> dict[float, float]:
+    """RMS force error (N) on held-out folds of each ridge of :data:`RIDGE_GRID`: fold ``f``
+    (normal matrix ``grams[f]``, right side ``rhss[f]``, sum of squared forces
+    ``squares[f]``) fitted from all the others, with the penalty ``ridge * unit``;
+    ``n_rows`` force rows in all."""
+    gram, rhs = grams.sum(axis=0), rhss.sum(axis=0)
+    scores = {}
+    for ridge in RIDGE_GRID:
+        error = 0.0
+        for g, r, t in zip(grams, rhss, squares, strict=True):
+            theta = _solve(gram - g, rhs - r, ridge * unit, theta0)
+            error += theta @ g @ theta - 2.0 * theta @ r + t
+        scores[ridge] = math.sqrt(max(error, 0.0) / n_rows)
+    return scores
+
+
 def _condition(H: np.ndarray) -> float:
     """2-norm condition number of a symmetric positive semi-definite matrix (inf if singular)."""
     eig = np.linalg.eigvalsh(H)
@@ -441,6 +487,26 @@ def _blocks(lengths: Sequence[int], per_block: int) -> list[tuple[int, int]]:
     return bounds
 
 
+def _folds(bounds: Sequence[tuple[int, int]], lengths: Sequence[int]) -> np.ndarray:
+    """The cross-validation fold of each block of ``bounds``: its log's index if there are at
+    least :data:`CV_FOLDS` logs, else one of ``CV_FOLDS`` runs of consecutive blocks."""
+    if len(lengths) >= CV_FOLDS:
+        return np.searchsorted(np.cumsum(lengths), [lo for lo, _ in bounds], side="right")
+    return np.arange(len(bounds)) * min(CV_FOLDS, len(bounds)) // len(bounds)
+
+
+def _normal_equations(phi, dq, ddq, tau, bounds, tie, n_rules) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per stretch ``(lo, hi)`` of ``bounds``: ``A^T A``, ``A^T b`` and ``b^T b`` of its
+    regressors ``A`` (free unknowns) and forces ``b``."""
+    n = tie.shape[1]
+    grams, rhss, squares = np.empty((len(bounds), n, n)), np.empty((len(bounds), n)), np.empty(len(bounds))
+    for b, (lo, hi) in enumerate(bounds):
+        A = _design(phi[lo:hi], dq[lo:hi], ddq[lo:hi]).reshape(-1, n_rules * PER_RULE) @ tie
+        forces = tau[lo:hi].reshape(-1)
+        grams[b], rhss[b], squares[b] = A.T @ A, A.T @ forces, forces @ forces
+    return grams, rhss, squares
+
+
 def identify_system(logs: Sequence, *, n_sets: int = 2, sigma_fraction: float = SIGMA_PER_SUBDOMAIN,
                     blur_fraction: float = 0.0, ridge: float = RIDGE, prior: str | None = "nominal",
                     noise: float = 0.0, seed: int = 0, bootstrap: int = 0, block: float = 1.0,
@@ -450,7 +516,8 @@ def identify_system(logs: Sequence, *, n_sets: int = 2, sigma_fraction: float = 
 
     logs: non-empty sequence of ``.npz`` paths, mappings (``t, q, dq, tau``) or :class:`Log`, one
     ``dt``. n_sets, sigma_fraction, blur_fraction: the antecedents (``antecedent_partition``).
-    ridge >= 0: weight of the prior, in samples. prior: ``"nominal"`` (the consequents of
+    ridge: weight of the prior, in samples, >= 0, or ``"cv"`` (chosen from :data:`RIDGE_GRID`
+    by cross-validation over the logs, module docstring). prior: ``"nominal"`` (the consequents of
     ``nominal``, default Table A1) or None (zero). noise in [0, 1]: Eq. 17 noise put on
     the logged forces before the fit. bootstrap: replicates for the IT2 spreads (0: spreads
     0, type-1 consequents), else >= 2; block > 0: bootstrap block length, s. spread_factor
@@ -464,7 +531,7 @@ def identify_system(logs: Sequence, *, n_sets: int = 2, sigma_fraction: float = 
     dts = sorted({round(log.dt, 12) for log in logs})
     if len(dts) > 1:
         raise ValueError(f"logs must share one dt, got {dts} s")
-    ridge = number("ridge", ridge, 0.0)
+    ridge = check_ridge(ridge)
     if prior not in ("nominal", None):
         raise ValueError(f"prior must be 'nominal' or None, got {prior!r}")
     noise = number("noise", noise, 0.0, 1.0)
@@ -492,16 +559,22 @@ def identify_system(logs: Sequence, *, n_sets: int = 2, sigma_fraction: float = 
     tie, kinds = _ties(grid)
 
     bounds = _blocks(lengths, max(1, round(block / dt)))
-    grams = np.empty((len(bounds), n_unknowns, n_unknowns))
-    rhss = np.empty((len(bounds), n_unknowns))
-    for b, (lo, hi) in enumerate(bounds):
-        A = _design(phi[lo:hi], dq[lo:hi], ddq[lo:hi]).reshape(-1, n_rules * PER_RULE) @ tie
-        grams[b], rhss[b] = A.T @ A, A.T @ tau[lo:hi].reshape(-1)
+    grams, rhss, squares = _normal_equations(phi, dq, ddq, tau, bounds, tie, n_rules)
     gram, rhs = grams.sum(axis=0), rhss.sum(axis=0)
 
     mean_square = np.diag(gram) / (3 * q.shape[0])  # of each column
-    penalty = ridge * (np.bincount(kinds, mean_square) / np.bincount(kinds))[kinds]  # d_p: mean over its kind
+    unit = (np.bincount(kinds, mean_square) / np.bincount(kinds))[kinds]  # d_p: mean over its kind
     theta0 = np.linalg.pinv(tie) @ nominal_consequents(grid, nominal) if prior == "nominal" else np.zeros(n_unknowns)
+    validation = None
+    if ridge == "cv":
+        if len(bounds) >= 2:
+            fold = _folds(bounds, lengths)
+            parts = [np.array([a[fold == f].sum(axis=0) for f in range(fold.max() + 1)]) for a in (grams, rhss, squares)]
+        else:  # a single block: cut it into CV_FOLDS pieces
+            parts = _normal_equations(phi, dq, ddq, tau, _blocks(lengths, -(-q.shape[0] // CV_FOLDS)), tie, n_rules)
+        validation = cross_validate(*parts, unit, theta0, 3 * q.shape[0])
+        ridge = min(validation, key=validation.get)
+    penalty = ridge * unit
     theta = _solve(gram, rhs, penalty, theta0)
     condition = _condition(_scaled_normal(gram, penalty)[0])
     data_condition = _condition(_scaled_normal(gram, np.zeros(n_unknowns))[0]) if np.all(np.diag(gram) > 0) \
@@ -531,7 +604,8 @@ def identify_system(logs: Sequence, *, n_sets: int = 2, sigma_fraction: float = 
         n_logs=len(logs), n_samples=int(q.shape[0]), seconds=float(sum(log.seconds for log in logs)),
         counts=np.bincount(np.argmax(phi, axis=1), minlength=n_rules), residual_rms=np.sqrt(sq_residual / q.shape[0]),
         condition=condition, data_condition=data_condition, min_mass_eigenvalue=float(eig_min.min()),
-        not_pd_samples=not_pd, ridge=ridge, prior=prior, bootstrap=bootstrap, blocks=len(bounds) if bootstrap else 0)
+        not_pd_samples=not_pd, ridge=float(ridge), prior=prior, bootstrap=bootstrap,
+        blocks=len(bounds) if bootstrap else 0, validation=validation)
     if not_pd:
         warnings.warn(f"the identified M is not positive definite at {not_pd} of {eig_min.size} training samples "
                       f"(smallest eigenvalue {eig_min.min():.4g} kg): do not use this fit as it is",

@@ -14,12 +14,14 @@ from controllers.fuzzy_ctc import FuzzyCTC, fuzzy_inputs
 from controllers.identification import (
     ELEMENTS,
     LOG_SEED_BASE,
+    RIDGE_GRID,
     Differentiator,
     Log,
     NotPositiveDefiniteWarning,
     _design,
     _normalised_firing,
     _ties,
+    cross_validate,
     excitation_logs,
     identify_system,
     load_log,
@@ -94,6 +96,7 @@ def test_too_little_data_says_how_much_is_needed():
 
 @pytest.mark.parametrize(("kwargs", "message"), [
     ({"ridge": -1.0}, "ridge must be a finite number >= 0"),
+    ({"ridge": "auto"}, r"ridge must be a number >= 0 or 'cv' \(cross-validated\), got 'auto'"),
     ({"prior": "zero"}, "prior must be 'nominal' or None"),
     ({"bootstrap": 1}, "bootstrap must be 0"),
     ({"noise": 1.5}, r"noise must be a finite number in \[0, 1\]"),
@@ -222,10 +225,11 @@ def test_design_and_ties_reproduce_the_force_model(nominal_logs):
 
 
 def test_nominal_plant_is_identified(nominal_logs, robot):
-    """From 8 s of logs G is within 1 % of the formulas along the logged states and M within
-    25 % (the slow paths excite inertia weakly: accelerations below 1 m/s^2), M is positive
-    definite, the forces are explained to a fraction of a newton."""
-    system, report = identify_system(nominal_logs)
+    """From 8 s of logs and a weak prior (30 samples' worth) G is within 1 % of the formulas
+    along the logged states and M within 25 % (the slow paths excite inertia weakly:
+    accelerations below 1 m/s^2), M is positive definite, the forces are explained to a
+    fraction of a newton."""
+    system, report = identify_system(nominal_logs, ridge=30.0)
     assert report.n_logs == 2 and report.seconds == pytest.approx(8.0) and report.n_samples == 2 * (4000 - 20)
     assert report.positive_definite and report.min_mass_eigenvalue > 5.0
     assert np.all(report.residual_rms < 0.2)
@@ -235,6 +239,44 @@ def test_nominal_plant_is_identified(nominal_logs, robot):
     y = system.midpoint(x)
     assert np.max(np.abs(y[:, 18:21] - G)) < 0.01 * np.max(np.abs(G))
     assert np.max(np.abs(y[:, 0:9].reshape(-1, 3, 3) - M)) < 0.25 * np.max(np.abs(M))
+
+
+def test_cross_validation_is_the_held_out_error_of_each_ridge():
+    """cross_validate: for each ridge and fold, the fit from the other folds (a dense ridge
+    problem solved by lstsq) and its squared force error on the fold, summed, as an RMS."""
+    rng = np.random.default_rng(3)
+    folds = [(rng.normal(size=(40, 5)), rng.normal(size=40)) for _ in range(3)]
+    unit, theta0 = rng.uniform(0.5, 2.0, 5), rng.normal(size=5)
+    scores = cross_validate(np.array([A.T @ A for A, _ in folds]), np.array([A.T @ b for A, b in folds]),
+                            np.array([b @ b for _, b in folds]), unit, theta0, 120)
+    assert list(scores) == list(RIDGE_GRID) and RIDGE_GRID[0] == 0.0 and RIDGE_GRID[-1] == 1e5
+    for ridge in (0.0, 100.0, 1e5):
+        error = 0.0
+        for f, (A_f, b_f) in enumerate(folds):
+            A = np.concatenate([folds[g][0] for g in range(3) if g != f] + [np.diag(np.sqrt(ridge * unit))])
+            b = np.concatenate([folds[g][1] for g in range(3) if g != f] + [np.sqrt(ridge * unit) * theta0])
+            theta = np.linalg.lstsq(A, b, rcond=None)[0]
+            error += np.sum((A_f @ theta - b_f) ** 2)
+        assert scores[ridge] == pytest.approx(np.sqrt(error / 120), rel=1e-9)
+
+
+@SHORT_LOGS
+def test_cross_validation_trusts_an_exact_prior_and_doubts_a_wrong_one(nominal_logs, payload_logs):
+    """ridge="cv" (the default): on the nominal plant the nominal prior is exact and the held-out
+    error keeps falling with the ridge; with an unknown 2 kg payload the prior is wrong and a
+    weaker one wins. The chosen ridge is the grid's minimum, and is the one used."""
+    _, exact = identify_system(nominal_logs)
+    _, wrong = identify_system(payload_logs)
+    for report in (exact, wrong):
+        assert list(report.validation) == list(RIDGE_GRID)
+        assert report.ridge == min(report.validation, key=report.validation.get)
+        assert "(cross-validated" in report.summary()
+    assert exact.ridge >= 1e4 and wrong.ridge <= 3162.3
+    assert exact.validation[1e5] < exact.validation[10.0]
+    assert wrong.validation[1e5] > 2 * wrong.validation[wrong.ridge]
+    fixed, report = identify_system(payload_logs, ridge=wrong.ridge)
+    np.testing.assert_array_equal(fixed.centres, identify_system(payload_logs)[0].centres)
+    assert report.validation is None
 
 
 @SHORT_LOGS
@@ -252,16 +294,17 @@ def test_payload_weight_is_found(payload_logs):
 
 @SHORT_LOGS
 def test_it2_spreads_come_from_a_seeded_bootstrap(nominal_logs):
-    clean, rep = identify_system(nominal_logs, bootstrap=20)
-    again, _ = identify_system(nominal_logs, bootstrap=20)
+    """At one ridge (cross-validation would pick another for the noisy logs)."""
+    clean, rep = identify_system(nominal_logs, ridge=30.0, bootstrap=20)
+    again, _ = identify_system(nominal_logs, ridge=30.0, bootstrap=20)
     np.testing.assert_array_equal(clean.spreads, again.spreads)
     assert rep.bootstrap == 20 and rep.blocks == 8
-    noisy, _ = identify_system(nominal_logs, bootstrap=20, noise=0.25, seed=0)
-    other, _ = identify_system(nominal_logs, bootstrap=20, noise=0.25, seed=1)
+    noisy, _ = identify_system(nominal_logs, ridge=30.0, bootstrap=20, noise=0.25, seed=0)
+    other, _ = identify_system(nominal_logs, ridge=30.0, bootstrap=20, noise=0.25, seed=1)
     assert not np.array_equal(noisy.centres, other.centres)
     # noisy forces widen the footprint of G several times
     assert np.median(noisy.spreads[:, 18:21]) > 3 * np.median(clean.spreads[:, 18:21])
-    t1, _ = identify_system(nominal_logs, noise=0.25, seed=0)
+    t1, _ = identify_system(nominal_logs, ridge=30.0, noise=0.25, seed=0)
     np.testing.assert_array_equal(t1.centres, noisy.centres)  # the bootstrap draws leave the fit alone
     assert not t1.spreads.any()
 
