@@ -10,6 +10,8 @@ evaluation episode is training data. Parts:
   ``max``) and the CTC; alpha = 0.
 * ``noise``: Eq. 17 noise of level 0.25 on the logged forces, 20 noise seeds, one set of
   64 s logs of the nominal plant: IT2 vs T1 SAE per seed, Eq. 18 with a 95 % interval.
+* ``ridge``: the T1 SAE at fixed ridges (30 to 1e5 samples) beside the cross-validated one and
+  the ridge it chose, on the three plants (how much to trust the nominal prior).
 * ``seconds``: SAE against logged seconds 1, 4, 16, 64 (IT2 and T1, nominal plant and 2 kg
   payload; the first seconds of the 64 s logs; bootstrap blocks of min(1, seconds / 4) s so
   that 1 s still has 4 blocks), written to ``docs/figures/identification-seconds.png``.
@@ -98,6 +100,27 @@ def plants(seeds: int) -> list[dict]:
     return rows
 
 
+RIDGES = (30.0, 300.0, 1000.0, 3000.0, 10000.0, 1e5)
+
+
+def ridges(seeds: int) -> list[dict]:
+    rows = []
+    for label, fields in (("nominal", {}), ("beta0.2", {"model_error": 0.2}), ("payload2", {"payload": 2.0})):
+        for s in range(seeds):
+            spec = RunSpec.make("t1-fctc-id", None, 0.0, s, **fields)
+            logs = excitation_logs(s, 64.0, **episode_plant(spec))
+            row = {"plant": label, "seed": s}
+            for ridge in (*RIDGES, "cv"):
+                ctrl = FuzzyCTC(type2=False)
+                report = ctrl.identify(list(logs), ridge=ridge)
+                row[str(ridge)] = sae(ctrl, s, **spec.env_kwargs())
+                if ridge == "cv":
+                    row["cv_ridge"] = report.ridge
+            print(json.dumps(row), flush=True)
+            rows.append(row)
+    return rows
+
+
 def noise(seeds: int = 20, level: float = 0.25) -> dict:
     logs = excitation_logs(0, 64.0)
     t1, it2, perf = [], [], []
@@ -169,7 +192,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=3, help="evaluation seeds of plants and seconds (3)")
     parser.add_argument("--noise-seeds", type=int, default=20, help="noise seeds of the noisy-log comparison (20)")
-    parser.add_argument("--parts", default="plants,noise,seconds")
+    parser.add_argument("--parts", default="plants,noise,ridge,seconds")
     parser.add_argument("--figure", type=Path, default=Path("docs/figures/identification-seconds.png"))
     parser.add_argument("--out", type=Path, default=Path("results/identification.json"))
     args = parser.parse_args(argv)
@@ -180,6 +203,8 @@ def main(argv=None) -> int:
         results["plants"] = plants(args.seeds)
     if "noise" in parts:
         results["noise"] = noise(args.noise_seeds)
+    if "ridge" in parts:
+        results["ridge"] = ridges(args.seeds)
     if "seconds" in parts:
         results["seconds"] = seconds_curve(args.seeds, args.figure)
     results["wall_s"] = time.time() - started

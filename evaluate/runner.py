@@ -35,7 +35,7 @@ from psp3_gym.noise import perturb_model
 from psp3_gym.params import UNCERTAIN_FIELDS, RobotParams
 from psp3_gym.realism import PRESETS, Realism, make_realism
 from psp3_gym.references import HarmonicReference, make_reference
-from psp3_gym.simulation import reference_info
+from psp3_gym.simulation import check_actions, reference_info
 from psp3_gym.tasks import TEST_PREFIX, TRAINING, held_out_path
 from psp3_gym.vector_env import PSP3VectorEnv
 
@@ -386,32 +386,34 @@ def run_episode(env: PSP3Env, controller: controllers.Controller, seed: int) -> 
 def run_batch_episode(env: PSP3VectorEnv, controller: controllers.Controller, seeds: Sequence[int]) -> list[Episode]:
     """Drive the copies of ``env`` (copy ``i`` reset with ``seeds[i]``) in lockstep until every
     episode has ended; ``controller`` acts on the whole batch (see ``Controller.stack``).
-    Each copy's episode is cut where it ended (its later, auto-reset steps are ignored; a
-    controller with per-row state restarts that row with ``episode_start``).
-    No step time is measured (it would be the whole batch's)."""
-    obs, info = env.reset(seed=list(seeds))
-    controller.control_period = env.sim.dt
+
+    The loop steps the env's simulation itself: a copy whose episode ended stops (no
+    auto-reset), and no info dicts are built. The copies do not interact, so every episode
+    is the one ``env.step`` would give. No step time is measured (it would be the whole batch's)."""
+    env.reset(seed=list(seeds))
+    sim, rngs = env.sim, env.copy_rngs
+    controller.control_period = sim.dt
     controller.reset()
-    n, steps = len(seeds), env.sim.max_steps
+    n, steps = len(seeds), sim.max_steps
     tip, tip_ref, q, q_ref, tau = (np.empty((steps, n, 3)) for _ in range(5))
     tip_error = np.empty((steps, n))
     width = None
     length = np.zeros(n, dtype=np.int64)
     alive = np.ones(n, dtype=bool)
-    ended = starting = np.zeros(n, dtype=bool)
+    restart = np.zeros(n, dtype=bool)
     for t in range(steps):
-        action, _ = controller.predict(obs, episode_start=starting, model=info["model"])
-        starting = ended  # auto-reset on the step after an episode ends: that observation starts a new one
+        m = sim.model.copy()
+        model = {"M": m[:, 0:9].reshape(n, 3, 3), "C": m[:, 9:18].reshape(n, 3, 3), "G": m[:, 18:21]}
+        action, _ = controller.predict(sim.obs.copy(), model=model)
         w = getattr(controller, "torque_width", None)
         if w is not None:
             width = np.empty((steps, n, 3)) if width is None else width
             width[t] = w
-        obs, _, terminated, truncated, info = env.step(action)
-        tip[t], tip_ref[t], tip_error[t], tau[t] = info["tip"], info["tip_ref"], info["tip_error"], info["tau"]
-        q[t], q_ref[t] = obs[:, 0:3], obs[:, 6:9]
+        sim.step(check_actions(action, n), rngs, alive, restart)
+        tip[t], tip_ref[t], tip_error[t], tau[t] = sim.tip, sim.tip_ref(), sim.tip_error, sim.tau
+        q[t], q_ref[t] = sim.obs[:, 0:3], sim.obs[:, 6:9]
         length[alive] += 1
-        ended = terminated | truncated
-        alive &= ~ended
+        alive &= ~(sim.ended[:, 0] | sim.ended[:, 1])
         if not alive.any():
             break
     episodes = []

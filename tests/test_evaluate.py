@@ -200,6 +200,31 @@ def test_batched_seeds_give_the_runs_of_the_one_episode_loop(tmp_path, controlle
     assert len({r["sae"] for r in batch}) == 3  # the seeds really differ (noise, plant or training)
 
 
+def test_copies_that_end_at_different_steps_keep_their_own_episodes():
+    """Without force the robot falls out of the workspace; drawn initial errors make the copies
+    leave at different steps. Each copy's episode ends where its one-episode run does, with the
+    same samples, and the copies still running are not disturbed by the ones that stopped."""
+    import controllers
+    from psp3_gym.vector_env import PSP3VectorEnv
+
+    class Limp(controllers.Controller):
+        name = "limp"
+
+        def _act(self, observation, model):
+            return np.zeros(observation.shape[:-1] + (3,))
+
+    kwargs = {"initial_error": 0.02, "noise_level": 0.25, "model_error": 0.1}
+    seeds = [0, 1, 2, 5]
+    batch = runner.run_batch_episode(PSP3VectorEnv(num_envs=len(seeds), **kwargs), Limp(), seeds)
+    lengths = [len(e.tip_error) for e in batch]
+    assert len(set(lengths)) > 1 and all(e.terminated for e in batch), lengths
+    for episode, seed in zip(batch, seeds, strict=True):
+        alone = runner.run_episode(PSP3Env(**kwargs), Limp(), seed)
+        assert alone.terminated and len(alone.tip_error) == len(episode.tip_error)
+        for field in ("tip", "tip_ref", "tip_error", "q", "q_ref", "tau"):
+            np.testing.assert_array_equal(getattr(episode, field), getattr(alone, field), err_msg=field)
+
+
 def test_a_batch_holds_one_setting():
     with pytest.raises(ValueError, match="the seeds of one setting"):
         execute_batch([RunSpec.make("pd", None, 0.0, 0), RunSpec.make("ctc", None, 0.0, 1)], ".")
