@@ -40,8 +40,8 @@ by the RMS force error on held-out folds, each fold fitted from all the others, 
 lowest wins. The folds are the logs when there are at least :data:`CV_FOLDS` of them (a log
 of another path is the nearest thing in the data to a path the fit will meet), else
 :data:`CV_FOLDS` runs of consecutive bootstrap blocks (pieces of the one block if there is
-only one). On an exact prior the score keeps
-falling with the ridge; on a wrong one it has a minimum.
+only one). On an exact prior the score keeps falling with the ridge; on a wrong one it has
+a minimum.
 
 IT2 footprint (``bootstrap > 0``): a block bootstrap. The logs are cut into blocks of
 ``block`` seconds; each replicate redraws as many blocks with replacement and refits; the
@@ -508,7 +508,7 @@ def _normal_equations(phi, dq, ddq, tau, bounds, tie, n_rules) -> tuple[np.ndarr
 
 
 def identify_system(logs: Sequence, *, n_sets: int = 2, sigma_fraction: float = SIGMA_PER_SUBDOMAIN,
-                    blur_fraction: float = 0.0, ridge: float = RIDGE, prior: str | None = "nominal",
+                    blur_fraction: float = 0.0, ridge: float | str = RIDGE, prior: str | None = "nominal",
                     noise: float = 0.0, seed: int = 0, bootstrap: int = 0, block: float = 1.0,
                     spread_factor: float = 1.0, differentiator: Differentiator | None = None,
                     nominal: RobotParams | None = None) -> tuple[IntervalFuzzySystem, IdentificationReport]:
