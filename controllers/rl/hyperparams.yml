@@ -77,8 +77,9 @@ recurrent-ppo:
   policy_kwargs: {net_arch: [64, 64], log_std_init: -1.0, lstm_hidden_size: 64}
 
 tqc:
-  # SB3-contrib's TQC (truncated quantile critics). Not tuned: gradient_steps 1 collects the most
-  # env steps per second on the batched env (1, 2, 4 measured; docs/rl.md, "SB3-contrib")
+  # SB3-contrib's TQC (truncated quantile critics). gradient_steps 1: the best of 1, 2, 4, 8 in a
+  # psp3-train tune grid at 480 s of training per trial on the default task (docs/rl.md, "SB3-contrib");
+  # the other values are starting points, not tuned
   n_timesteps: 200000
   n_envs: 8
   normalize: {norm_obs: true, norm_reward: true}
@@ -95,8 +96,8 @@ tqc:
   policy_kwargs: {net_arch: [256, 256], n_critics: 2}
 
 crossq:
-  # SB3-contrib's CrossQ (batch-normalised critics, no target network). Not tuned; gradient_steps
-  # as for TQC (docs/rl.md, "SB3-contrib")
+  # SB3-contrib's CrossQ (batch-normalised critics, no target network). gradient_steps 4: the best
+  # of 1, 2, 4, 8 in a grid at 480 s per trial, as for TQC (docs/rl.md, "SB3-contrib")
   n_timesteps: 200000
   n_envs: 8
   normalize: {norm_obs: true, norm_reward: true}
@@ -107,5 +108,5 @@ crossq:
   batch_size: 256
   gamma: 0.99
   train_freq: 1
-  gradient_steps: 1
+  gradient_steps: 4
   policy_kwargs: {net_arch: {pi: [256, 256], qf: [512, 512]}}
