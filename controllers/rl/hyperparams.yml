@@ -12,6 +12,8 @@
 # Write floats with a dot before the exponent (3.0e-4): YAML reads 3e-4 as a string.
 
 sac:
+  # gradient_steps 1: the best of 1, 2, 4, 8 in a psp3-train tune grid at 480 s of training per trial
+  # on the default task (docs/rl.md, "SB3-contrib"); the other values are starting points, not tuned
   n_timesteps: 200000
   n_envs: 8
   normalize: {norm_obs: true, norm_reward: true}
@@ -27,6 +29,7 @@ sac:
   policy_kwargs: {net_arch: [256, 256]}
 
 td3:
+  # gradient_steps 8: the best of 1, 2, 4, 8 in a grid at 480 s per trial, as for SAC (docs/rl.md)
   n_timesteps: 200000
   n_envs: 8
   normalize: {norm_obs: true, norm_reward: true}
@@ -39,7 +42,7 @@ td3:
   batch_size: 256
   gamma: 0.99
   train_freq: 1
-  gradient_steps: 1
+  gradient_steps: 8
   policy_kwargs: {net_arch: [400, 300]}
 
 ppo:
