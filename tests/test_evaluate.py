@@ -211,7 +211,7 @@ def test_copies_that_end_at_different_steps_keep_their_own_episodes():
         name = "limp"
 
         def _act(self, observation, model):
-            return np.zeros(observation.shape[:-1] + (3,))
+            return np.zeros((*observation.shape[:-1], 3))
 
     kwargs = {"initial_error": 0.02, "noise_level": 0.25, "model_error": 0.1}
     seeds = [0, 1, 2, 5]
