@@ -311,7 +311,7 @@ def test_a_trial_time_budget_stops_each_trial_by_its_training_seconds(tmp_path):
     for t in study.trials:
         assert t.state.name == "COMPLETE"
         assert 0 < t.user_attrs["policy_steps"] < 100000000
-        assert 1.5 <= t.user_attrs["wall_time_s"]  # training seconds plus the evaluations'
+        assert t.user_attrs["wall_time_s"] >= 1.5  # training seconds plus the evaluations'
         assert sorted(t.intermediate_values) == [1, 2, 3]
         assert t.value == t.intermediate_values[3]
     with pytest.raises(ValueError, match="trial_time must be a finite number > 0"):
