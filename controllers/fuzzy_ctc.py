@@ -343,8 +343,8 @@ class FuzzyCTC(_FuzzyStep):
 
         logs: ``.npz`` paths or mappings with ``t``, ``q``, ``dq``, ``tau``. noise in [0, 1]:
         Eq. 17 noise put on the logged forces (seeded by ``seed``). ridge (>= 0 samples, or
-        ``"cv"``: cross-validated) and prior (``"nominal"`` or None): the pull toward the nominal consequents. bootstrap: IT2
-        replicates (>= 2; ignored for T1) over blocks of ``block`` s; the IT2 consequent
+        ``"cv"``: cross-validated) and prior (``"nominal"`` or None): the pull toward the
+        nominal consequents. bootstrap: IT2 replicates (>= 2; ignored for T1) over blocks of ``block`` s; the IT2 consequent
         half-width is ``spread_factor`` bootstrap standard deviations. Returns the report; a
         fit whose M is not positive definite on its data warns (NotPositiveDefiniteWarning).
         """
